@@ -1,0 +1,26 @@
+"""jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
+
+from .chain import Chain, JointSpec
+from .kinematics import (
+    ee_poses,
+    fk,
+    fk_and_jacobian,
+    jacobian,
+    jacobian_autodiff,
+    link_poses,
+    task_points,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Chain",
+    "JointSpec",
+    "fk",
+    "ee_poses",
+    "link_poses",
+    "task_points",
+    "jacobian",
+    "fk_and_jacobian",
+    "jacobian_autodiff",
+]

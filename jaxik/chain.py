@@ -1,0 +1,460 @@
+"""The :class:`Chain` pytree: static kinematic structure plus array parameters.
+
+A chain is a list of *rows* (joints, including fixed ones). Row ``i`` has a parent row
+(``-1`` is the chain base) and places its child link frame as::
+
+    X_i = X_parent(i) @ pre_i @ M_i(q) @ post_i
+
+where ``M_i`` is ``Rot_z(q)`` for a revolute row, ``Trans_z(q)`` for a prismatic row and the
+identity for a fixed row. Every joint is turned into a z-axis joint at construction time
+(an arbitrary URDF axis ``a`` becomes ``pre @ A`` and ``A.T @ post`` with ``A`` aligning z to
+``a``), so forward kinematics never branches on array values, only on the static row kinds.
+
+* standard DH (thesis eq. 2.1): ``Rot_z(theta) Trans_z(d) Trans_x(a) Rot_x(alpha)``: ``pre = I``,
+  ``post = Rot_z(theta0) Trans_z(d) Trans_x(a) Rot_x(alpha)``;
+* modified / Craig DH (eq. 2.2): ``Rot_x(alpha_{i-1}) Trans_x(a_{i-1}) Rot_z(theta) Trans_z(d)``:
+  ``pre = Rot_x(alpha) Trans_x(a)``, ``post = Rot_z(theta0) Trans_z(d)``;
+* URDF: ``pre = origin @ A``, ``post = A.T``.
+
+Static (hashable) fields decide which computation runs; array fields (transforms, limits,
+tool, task points) can change without recompiling anything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+import jax
+import numpy as np
+
+from . import transforms as tf
+
+__all__ = ["Chain", "JointSpec", "REVOLUTE", "PRISMATIC", "FIXED"]
+
+REVOLUTE = "revolute"
+PRISMATIC = "prismatic"
+FIXED = "fixed"
+_KINDS = (REVOLUTE, PRISMATIC, FIXED)
+
+_ANGLE_UNITS = {"deg": np.pi / 180.0, "degree": np.pi / 180.0, "degrees": np.pi / 180.0,
+                "rad": 1.0, "radian": 1.0, "radians": 1.0}
+_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
+
+
+@dataclass
+class JointSpec:
+    """Host-side description of one row, used to assemble a :class:`Chain`.
+
+    ``parent`` is the index of the parent row in the list being assembled (``-1``: base).
+    ``lower``/``upper`` are in radians (revolute) or metres (prismatic); ``limited=False``
+    marks a joint whose range is nominal only (continuous joints, or joints the thesis leaves
+    unlimited): solvers then do not enforce it, sampling and default starts still use it.
+    """
+
+    name: str
+    kind: str
+    parent: int
+    pre: np.ndarray
+    post: np.ndarray
+    lower: float = -np.inf
+    upper: float = np.inf
+    limited: bool = True
+    link_name: str = ""
+
+
+def _unit(table: Mapping[str, float], unit: str, what: str) -> float:
+    if not isinstance(unit, str) or unit.lower() not in table:
+        raise ValueError(f"{what} must be one of {sorted(set(table))}, got {unit!r}")
+    return table[unit.lower()]
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A kinematic chain or tree. Build it with :meth:`from_dh`, :meth:`from_urdf`,
+    :meth:`from_joints` or :func:`jaxik.load_robot`.
+
+    Static fields (part of the jit cache key): ``name``, ``kinds``, ``parents``,
+    ``joint_names`` (one per row, fixed rows included), ``link_names``, ``limited``,
+    ``ee_rows``/``ee_names`` (end-effectors: the row each one is rigidly attached to, -1 for
+    the base) and ``point_rows``/``point_names`` (task points).
+
+    Array fields: ``pre``, ``post`` (rows x 4 x 4), ``lower``, ``upper`` (dof,), ``base`` (4x4,
+    pose of the chain base in the world frame), ``tools`` (n_ee x 4 x 4, end-effector offsets)
+    and ``points`` (n_points x 3, coordinates in the frame of their row's link).
+    """
+
+    # arrays
+    pre: Any
+    post: Any
+    lower: Any
+    upper: Any
+    base: Any
+    tools: Any
+    points: Any
+    # static structure
+    name: str = field(metadata=dict(static=True))
+    kinds: tuple = field(metadata=dict(static=True))
+    parents: tuple = field(metadata=dict(static=True))
+    joint_names: tuple = field(metadata=dict(static=True))
+    link_names: tuple = field(metadata=dict(static=True))
+    limited: tuple = field(metadata=dict(static=True))
+    ee_rows: tuple = field(metadata=dict(static=True))
+    ee_names: tuple = field(metadata=dict(static=True))
+    point_rows: tuple = field(metadata=dict(static=True))
+    point_names: tuple = field(metadata=dict(static=True))
+
+    # ------------------------------------------------------------------ derived structure
+    @property
+    def n_rows(self) -> int:
+        """Number of rows (joints including fixed ones)."""
+        return len(self.kinds)
+
+    @property
+    def dof(self) -> int:
+        """Number of actuated (revolute or prismatic) joints, i.e. the length of ``q``."""
+        return sum(k != FIXED for k in self.kinds)
+
+    @property
+    def q_index(self) -> tuple:
+        """For each row, its index into ``q`` (``-1`` for fixed rows)."""
+        out, j = [], 0
+        for k in self.kinds:
+            if k == FIXED:
+                out.append(-1)
+            else:
+                out.append(j)
+                j += 1
+        return tuple(out)
+
+    @property
+    def active_joint_names(self) -> tuple:
+        """Names of the actuated joints, in ``q`` order."""
+        return tuple(n for n, k in zip(self.joint_names, self.kinds) if k != FIXED)
+
+    @property
+    def active_kinds(self) -> tuple:
+        """Kinds of the actuated joints, in ``q`` order."""
+        return tuple(k for k in self.kinds if k != FIXED)
+
+    @property
+    def n_ee(self) -> int:
+        return len(self.ee_rows)
+
+    @property
+    def is_serial(self) -> bool:
+        """True when every row's parent is the row before it."""
+        return all(p == i - 1 for i, p in enumerate(self.parents))
+
+    def ancestors(self, row: int) -> tuple:
+        """Rows on the path from the base to ``row`` (inclusive), base side first."""
+        path = []
+        while row >= 0:
+            path.append(row)
+            row = self.parents[row]
+        return tuple(reversed(path))
+
+    def ee_index(self, ee) -> int:
+        """Resolve an end-effector given by index or name to its index."""
+        if isinstance(ee, str):
+            if ee not in self.ee_names:
+                raise ValueError(f"unknown end-effector {ee!r} for chain {self.name!r}; "
+                                 f"known: {list(self.ee_names)}")
+            return self.ee_names.index(ee)
+        i = int(ee)
+        if not 0 <= i < self.n_ee:
+            raise ValueError(f"end-effector index {ee!r} out of range for chain {self.name!r} "
+                             f"with {self.n_ee} end-effector(s) {list(self.ee_names)}")
+        return i
+
+    def row_of_link(self, link) -> int:
+        """Resolve a link (name, or row index; ``-1``/``"base"`` is the base) to its row."""
+        if isinstance(link, str):
+            if link in ("base", "") or (self.n_rows == 0):
+                return -1
+            if link in self.link_names:
+                return self.link_names.index(link)
+            if link in self.joint_names:
+                return self.joint_names.index(link)
+            raise ValueError(f"unknown link {link!r} for chain {self.name!r}; known links: "
+                             f"{list(self.link_names)}")
+        i = int(link)
+        if not -1 <= i < self.n_rows:
+            raise ValueError(f"link index {link!r} out of range (-1..{self.n_rows - 1})")
+        return i
+
+    def __repr__(self) -> str:  # short and useful
+        return (f"Chain(name={self.name!r}, dof={self.dof}, rows={self.n_rows}, "
+                f"joints={list(self.active_joint_names)}, end_effectors={list(self.ee_names)})")
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_joints(cls, joints: Sequence[JointSpec], *, name: str = "chain", base=None,
+                    end_effectors: Sequence[tuple] | None = None,
+                    points: Sequence[tuple] | None = None) -> "Chain":
+        """Assemble a chain or tree from :class:`JointSpec` rows.
+
+        ``end_effectors``: list of ``(name, link_or_row, tool_4x4)``; default one end-effector
+        ``"ee"`` on the last row with an identity tool. ``points``: list of
+        ``(name, link_or_row, xyz)`` task points.
+        """
+        joints = list(joints)
+        kinds, parents, names, links, limited = [], [], [], [], []
+        pre, post, lower, upper = [], [], [], []
+        for i, j in enumerate(joints):
+            if j.kind not in _KINDS:
+                raise ValueError(f"joint {j.name!r}: kind must be one of {_KINDS}, got {j.kind!r}")
+            if not (-1 <= int(j.parent) < i):
+                raise ValueError(f"joint {j.name!r}: parent index {j.parent} must refer to an "
+                                 f"earlier row (or -1 for the base)")
+            kinds.append(j.kind)
+            parents.append(int(j.parent))
+            names.append(str(j.name))
+            links.append(str(j.link_name or j.name))
+            pre.append(tf.check_homogeneous(j.pre, f"joint {j.name!r} fixed transform"))
+            post.append(tf.check_homogeneous(j.post, f"joint {j.name!r} fixed transform"))
+            if j.kind != FIXED:
+                lo, hi = float(j.lower), float(j.upper)
+                if np.isnan(lo) or np.isnan(hi):
+                    raise ValueError(f"joint {j.name!r}: limits must not be NaN "
+                                     f"(use -inf/inf for an unlimited joint)")
+                if lo > hi:
+                    raise ValueError(f"joint {j.name!r}: lower limit {lo} is greater than upper "
+                                     f"limit {hi}")
+                lower.append(lo)
+                upper.append(hi)
+                limited.append(bool(j.limited) and np.isfinite(lo) and np.isfinite(hi))
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f"duplicate joint names {dup}")
+        base = np.eye(4) if base is None else tf.check_homogeneous(base, "base")
+        n = len(joints)
+        proto = cls(pre=None, post=None, lower=None, upper=None, base=None, tools=None,
+                    points=None, name=name, kinds=tuple(kinds), parents=tuple(parents),
+                    joint_names=tuple(names), link_names=tuple(links), limited=tuple(limited),
+                    ee_rows=(), ee_names=(), point_rows=(), point_names=())
+        if end_effectors is None:
+            end_effectors = [("ee", n - 1, np.eye(4))]
+        ee_rows, ee_names, tools = [], [], []
+        for ee_name, link, tool in end_effectors:
+            ee_rows.append(proto.row_of_link(link))
+            ee_names.append(str(ee_name))
+            tools.append(np.eye(4) if tool is None
+                         else tf.check_homogeneous(tool, f"tool of end-effector {ee_name!r}"))
+        pt_rows, pt_names, pts = [], [], []
+        for pt_name, link, xyz in (points or []):
+            pt_rows.append(proto.row_of_link(link))
+            pt_names.append(str(pt_name))
+            v = np.asarray(xyz, dtype=np.float64)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"task point {pt_name!r} must be a finite 3-vector, got {xyz!r}")
+            pts.append(v)
+        return dataclasses.replace(
+            proto,
+            pre=np.stack(pre) if n else np.zeros((0, 4, 4)),
+            post=np.stack(post) if n else np.zeros((0, 4, 4)),
+            lower=np.asarray(lower, dtype=np.float64),
+            upper=np.asarray(upper, dtype=np.float64),
+            base=base,
+            tools=np.stack(tools) if tools else np.zeros((0, 4, 4)),
+            points=np.stack(pts) if pts else np.zeros((0, 3)),
+            ee_rows=tuple(ee_rows), ee_names=tuple(ee_names),
+            point_rows=tuple(pt_rows), point_names=tuple(pt_names))
+
+    @classmethod
+    def from_dh(cls, rows, *, convention: str, angle_unit: str, length_unit: str,
+                name: str = "dh_chain", base=None, tool=None, points=None) -> "Chain":
+        """Build a serial chain from a DH table.
+
+        ``rows``: a sequence of mappings (or a pandas DataFrame) with keys ``theta``,
+        ``alpha``, ``a``, ``d`` and optionally ``type`` (``"revolute"`` (default),
+        ``"prismatic"``, ``"fixed"``), ``lower``, ``upper``, ``name``, ``limited``
+        (``False``: nominal range, not enforced). For a revolute row ``theta`` is a constant
+        offset added to ``q``; for a prismatic row ``d`` is the offset; a fixed row uses
+        ``theta`` and ``d`` as constants (thesis Table 6.4).
+
+        ``convention``: ``"standard"`` (thesis eq. 2.1, row i holds alpha_i, a_i) or
+        ``"modified"`` (Craig, eq. 2.2, row i holds alpha_{i-1}, a_{i-1}).
+        ``angle_unit`` (``"deg"``/``"rad"``) applies to theta, alpha and revolute limits;
+        ``length_unit`` (``"m"``/``"mm"``) to a, d, prismatic limits and the translations of
+        ``base``, ``tool`` and ``points``. Limits missing or ``None`` mean unlimited.
+        """
+        specs = dh_joint_specs(rows, convention=convention, angle_unit=angle_unit,
+                               length_unit=length_unit)
+        ls = _unit(_LENGTH_UNITS, length_unit, "length_unit")
+        scale = lambda T: None if T is None else _scale_translation(T, ls)  # noqa: E731
+        pts = None if points is None else [(n, l, np.asarray(x, float) * ls) for n, l, x in points]
+        ees = [("ee", len(specs) - 1, scale(tool))]
+        return cls.from_joints(specs, name=name, base=scale(base), end_effectors=ees, points=pts)
+
+    @classmethod
+    def from_urdf(cls, text_or_path, base_link: str | None = None,
+                  tip_link: str | None = None, *, name: str | None = None) -> "Chain":
+        """Build the serial chain between ``base_link`` and ``tip_link`` of a URDF.
+
+        ``text_or_path``: URDF XML text or a path to a ``.urdf`` file. Default base: the root
+        link; default tip: the single leaf link (an error lists the leaves when there are
+        several). Revolute, continuous (unlimited), prismatic and fixed joints are supported.
+        """
+        from .urdf import chain_from_urdf
+
+        return chain_from_urdf(cls, text_or_path, base_link=base_link, tip_link=tip_link,
+                               name=name)
+
+    # ------------------------------------------------------------------ modifiers
+    def with_tool(self, tool, ee=0) -> "Chain":
+        """A copy with end-effector ``ee``'s tool transform replaced (4x4, metres)."""
+        i = self.ee_index(ee)
+        tools = np.array(self.tools, dtype=np.float64, copy=True)
+        tools[i] = tf.check_homogeneous(tool, "tool")
+        return dataclasses.replace(self, tools=tools)
+
+    def with_base(self, base) -> "Chain":
+        """A copy with the pose of the chain base in the world frame replaced."""
+        return dataclasses.replace(self, base=tf.check_homogeneous(base, "base"))
+
+    def with_limits(self, lower, upper) -> "Chain":
+        """A copy with new joint limits (radians / metres, shape ``(dof,)``)."""
+        lo = np.asarray(lower, dtype=np.float64)
+        hi = np.asarray(upper, dtype=np.float64)
+        for nm, v in (("lower", lo), ("upper", hi)):
+            if v.shape != (self.dof,):
+                raise ValueError(f"{nm} must have shape ({self.dof},), got {v.shape}")
+            if np.any(np.isnan(v)):
+                raise ValueError(f"{nm} contains NaN")
+        bad = np.nonzero(lo > hi)[0]
+        if bad.size:
+            raise ValueError("lower > upper for joints "
+                             f"{[self.active_joint_names[i] for i in bad]}")
+        limited = tuple(bool(m) and np.isfinite(a) and np.isfinite(b)
+                        for m, a, b in zip(self.limited, lo, hi))
+        return dataclasses.replace(self, lower=lo, upper=hi, limited=limited)
+
+    def with_end_effectors(self, end_effectors: Iterable[tuple]) -> "Chain":
+        """A copy with end-effectors ``[(name, link, tool_4x4_or_None), ...]``."""
+        rows, names, tools = [], [], []
+        for nm, link, tool in end_effectors:
+            rows.append(self.row_of_link(link))
+            names.append(str(nm))
+            tools.append(np.eye(4) if tool is None else tf.check_homogeneous(tool, f"tool {nm!r}"))
+        if not rows:
+            raise ValueError("end_effectors must not be empty")
+        return dataclasses.replace(self, ee_rows=tuple(rows), ee_names=tuple(names),
+                                   tools=np.stack(tools))
+
+    def with_points(self, points: Iterable[tuple]) -> "Chain":
+        """A copy with task points ``[(name, link, xyz_in_link_frame), ...]`` (metres)."""
+        rows, names, pts = [], [], []
+        for nm, link, xyz in points:
+            v = np.asarray(xyz, dtype=np.float64)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"task point {nm!r} must be a finite 3-vector, got {xyz!r}")
+            rows.append(self.row_of_link(link))
+            names.append(str(nm))
+            pts.append(v)
+        return dataclasses.replace(self, point_rows=tuple(rows), point_names=tuple(names),
+                                   points=np.stack(pts) if pts else np.zeros((0, 3)))
+
+    def midrange(self) -> np.ndarray:
+        """Mid-range configuration (``(lower + upper) / 2``, 0 for unbounded joints)."""
+        lo, hi = np.asarray(self.lower), np.asarray(self.upper)
+        mid = 0.5 * (lo + hi)
+        return np.where(np.isfinite(mid), mid, 0.0)
+
+    def nominal_limits(self, unbounded_range: float = np.pi) -> tuple[np.ndarray, np.ndarray]:
+        """Finite limits for sampling: infinite bounds become +/- ``unbounded_range``."""
+        lo = np.where(np.isfinite(self.lower), self.lower, -unbounded_range)
+        hi = np.where(np.isfinite(self.upper), self.upper, unbounded_range)
+        return np.asarray(lo, float), np.asarray(hi, float)
+
+    def random_q(self, n: int | tuple = (), seed: int = 0) -> np.ndarray:
+        """Uniform random configurations inside the (nominal) limits, shape ``(*n, dof)``."""
+        rng = np.random.default_rng(seed)
+        lo, hi = self.nominal_limits()
+        shape = (n,) if isinstance(n, int) else tuple(n)
+        return lo + (hi - lo) * rng.random(shape + (self.dof,))
+
+
+jax.tree_util.register_dataclass(
+    Chain,
+    data_fields=["pre", "post", "lower", "upper", "base", "tools", "points"],
+    meta_fields=["name", "kinds", "parents", "joint_names", "link_names", "limited",
+                 "ee_rows", "ee_names", "point_rows", "point_names"],
+)
+
+
+def _scale_translation(T, s: float) -> np.ndarray:
+    A = np.array(T, dtype=np.float64, copy=True)
+    if A.shape != (4, 4):
+        raise ValueError(f"transform must be 4x4, got shape {A.shape}")
+    A[:3, 3] *= s
+    return A
+
+
+def _rows_as_records(rows) -> list[dict]:
+    if hasattr(rows, "to_dict"):  # pandas DataFrame
+        rows = rows.to_dict("records")
+    out = []
+    for i, r in enumerate(rows):
+        if not isinstance(r, Mapping):
+            raise ValueError(f"DH row {i} must be a mapping with keys theta, alpha, a, d; got {r!r}")
+        out.append(dict(r))
+    if not out:
+        raise ValueError("DH table must have at least one row")
+    return out
+
+
+def _opt_float(v, default: float) -> float:
+    if v is None:
+        return default
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return default  # e.g. "-" or "–" for fixed rows in printed tables
+    return f
+
+
+def dh_joint_specs(rows, *, convention: str, angle_unit: str, length_unit: str,
+                   prefix: str = "") -> list[JointSpec]:
+    """Convert a DH table (see :meth:`Chain.from_dh`) to a serial list of :class:`JointSpec`."""
+    conv = str(convention).lower()
+    if conv in ("standard", "std", "dh", "classic", "classical"):
+        conv = "standard"
+    elif conv in ("modified", "craig", "mdh"):
+        conv = "modified"
+    else:
+        raise ValueError(f"convention must be 'standard' or 'modified', got {convention!r}")
+    ka = _unit(_ANGLE_UNITS, angle_unit, "angle_unit")
+    kl = _unit(_LENGTH_UNITS, length_unit, "length_unit")
+    specs = []
+    for i, r in enumerate(_rows_as_records(rows)):
+        missing = [k for k in ("theta", "alpha", "a", "d") if k not in r]
+        if missing:
+            raise ValueError(f"DH row {i} is missing {missing}")
+        try:
+            theta, alpha = float(r["theta"]) * ka, float(r["alpha"]) * ka
+            a, d = float(r["a"]) * kl, float(r["d"]) * kl
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"DH row {i}: theta, alpha, a, d must be numbers ({exc})") from None
+        if not np.all(np.isfinite([theta, alpha, a, d])):
+            raise ValueError(f"DH row {i}: theta, alpha, a, d must be finite")
+        kind = str(r.get("type", REVOLUTE)).lower()
+        kind = {"r": REVOLUTE, "p": PRISMATIC, "f": FIXED, "continuous": REVOLUTE}.get(kind, kind)
+        if kind not in _KINDS:
+            raise ValueError(f"DH row {i}: type must be revolute, prismatic or fixed, got "
+                             f"{r.get('type')!r}")
+        unit = ka if kind == REVOLUTE else kl
+        lo = _opt_float(r.get("lower"), -np.inf) * unit
+        hi = _opt_float(r.get("upper"), np.inf) * unit
+        if conv == "standard":
+            pre = np.eye(4)
+            post = tf.rot_z(theta) @ tf.trans(0, 0, d) @ tf.trans(a, 0, 0) @ tf.rot_x(alpha)
+        else:
+            pre = tf.rot_x(alpha) @ tf.trans(a, 0, 0)
+            post = tf.rot_z(theta) @ tf.trans(0, 0, d)
+        nm = str(r.get("name") or f"joint{i + 1}")
+        specs.append(JointSpec(name=prefix + nm, kind=kind, parent=i - 1, pre=pre, post=post,
+                               lower=lo, upper=hi, limited=bool(r.get("limited", True)),
+                               link_name=prefix + str(r.get("link") or f"link{i + 1}")))
+    return specs

@@ -1,0 +1,283 @@
+"""Forward kinematics, task points and geometric Jacobians as pure, batched jax functions.
+
+Every function takes ``q`` of shape ``(..., dof)`` (any leading batch shape) and works
+unchanged under ``jax.jit``, ``jax.vmap`` and ``jax.grad``/``jax.jacfwd``.
+
+Implementation note (structure of arrays). A single configuration is evaluated with
+written-out scalar arithmetic on rotation/translation entries (no 4x4 ``matmul`` per joint),
+and the batch is mapped with ``vmap``. Under ``vmap`` every scalar becomes a vector over the
+batch, so the whole chain compiles to a few fused element-wise loops instead of thousands of
+tiny batched matrix products; ``benchmarks/bench_fk.py`` measures the difference. Constant
+transforms of consecutive rows (``post_i @ pre_child``) are pre-multiplied once per call.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .chain import FIXED, PRISMATIC, REVOLUTE, Chain
+
+__all__ = [
+    "fk",
+    "ee_poses",
+    "link_poses",
+    "task_points",
+    "jacobian",
+    "fk_and_jacobian",
+    "jacobian_autodiff",
+    "check_q",
+]
+
+
+# ---------------------------------------------------------------------- scalar transforms
+# A transform is (R, p): R a 3x3 nested list of scalars, p a 3-list of scalars.
+
+def _const(T):
+    """4x4 array -> (R, p) nested lists of scalars."""
+    return ([[T[i, j] for j in range(3)] for i in range(3)], [T[i, 3] for i in range(3)])
+
+
+def _compose(A, B):
+    RA, pA = A
+    RB, pB = B
+    R = [[RA[i][0] * RB[0][j] + RA[i][1] * RB[1][j] + RA[i][2] * RB[2][j] for j in range(3)]
+         for i in range(3)]
+    p = [RA[i][0] * pB[0] + RA[i][1] * pB[1] + RA[i][2] * pB[2] + pA[i] for i in range(3)]
+    return R, p
+
+
+def _apply_point(A, v):
+    R, p = A
+    return [R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] + p[i] for i in range(3)]
+
+
+def _rot_z(A, angle):
+    """A @ Rot_z(angle): only the first two columns change."""
+    R, p = A
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    R2 = [[c * R[i][0] + s * R[i][1], c * R[i][1] - s * R[i][0], R[i][2]] for i in range(3)]
+    return R2, p
+
+
+def _trans_z(A, dist):
+    """A @ Trans_z(dist): translate along the third column."""
+    R, p = A
+    return R, [p[i] + dist * R[i][2] for i in range(3)]
+
+
+def _to_matrix(A):
+    R, p = A
+    z = jnp.zeros_like(p[0])
+    o = jnp.ones_like(p[0])
+    return jnp.stack([jnp.stack([R[0][0], R[0][1], R[0][2], p[0]]),
+                      jnp.stack([R[1][0], R[1][1], R[1][2], p[1]]),
+                      jnp.stack([R[2][0], R[2][1], R[2][2], p[2]]),
+                      jnp.stack([z, z, z, o])])
+
+
+# ---------------------------------------------------------------------- single configuration
+def _params(chain: Chain, dtype):
+    pre = jnp.asarray(chain.pre).astype(dtype)
+    post = jnp.asarray(chain.post).astype(dtype)
+    base = jnp.asarray(chain.base).astype(dtype)
+    return pre, post, base
+
+
+def _joint_frames(chain: Chain, q):
+    """For one configuration ``q`` (dof,): per row, the joint frame before its motion
+    (``A_i = X_parent @ pre_i``; its z column is the joint axis) and after it
+    (``M_i = A_i @ M_i(q)``). The child link frame is ``M_i @ post_i``."""
+    pre, post, base = _params(chain, q.dtype)
+    qi = chain.q_index
+    A, M = [], []
+    for i, (kind, parent) in enumerate(zip(chain.kinds, chain.parents)):
+        if parent < 0:
+            Ai = _const(base @ pre[i])
+        else:
+            Ai = _compose(M[parent], _const(post[parent] @ pre[i]))
+        if kind == REVOLUTE:
+            Mi = _rot_z(Ai, q[qi[i]])
+        elif kind == PRISMATIC:
+            Mi = _trans_z(Ai, q[qi[i]])
+        else:
+            Mi = Ai
+        A.append(Ai)
+        M.append(Mi)
+    return A, M, post, base
+
+
+def _ee_single(chain: Chain, q, ee: int, frames=None):
+    A, M, post, base = frames if frames is not None else _joint_frames(chain, q)
+    tools = jnp.asarray(chain.tools).astype(q.dtype)
+    row = chain.ee_rows[ee]
+    if row < 0:
+        return _const(base @ tools[ee])
+    return _compose(M[row], _const(post[row] @ tools[ee]))
+
+
+def _jacobian_single(chain: Chain, q, ee: int, frames=None):
+    frames = frames if frames is not None else _joint_frames(chain, q)
+    A = frames[0]
+    T = _ee_single(chain, q, ee, frames)
+    pe = T[1]
+    row = chain.ee_rows[ee]
+    on_path = set(chain.ancestors(row)) if row >= 0 else set()
+    zero = jnp.zeros_like(pe[0])
+    cols = []
+    for i, kind in enumerate(chain.kinds):
+        if kind == FIXED:
+            continue
+        if i not in on_path:
+            cols.append([zero] * 6)
+            continue
+        R, o = A[i]
+        z = [R[0][2], R[1][2], R[2][2]]
+        if kind == REVOLUTE:
+            r = [pe[0] - o[0], pe[1] - o[1], pe[2] - o[2]]
+            lin = [z[1] * r[2] - z[2] * r[1], z[2] * r[0] - z[0] * r[2], z[0] * r[1] - z[1] * r[0]]
+            cols.append(lin + z)
+        else:
+            cols.append(z + [zero, zero, zero])
+    if not cols:
+        return jnp.zeros((6, 0), q.dtype), T
+    J = jnp.stack([jnp.stack(c) for c in cols], axis=-1)
+    return J, T
+
+
+# ---------------------------------------------------------------------- batching
+def _map_batch(fn, q):
+    """Apply a single-configuration ``fn`` over the leading axes of ``q`` (..., dof)."""
+    if q.ndim == 1:
+        return fn(q)
+    lead = q.shape[:-1]
+    flat = q.reshape((-1, q.shape[-1]))
+    out = jax.vmap(fn)(flat)
+    return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), out)
+
+
+def check_q(chain: Chain, q, name: str = "q"):
+    """Validate and convert a joint array: shape ``(..., dof)``, floating dtype, and (when the
+    values are concrete, i.e. not inside a caller's ``jit``) finite."""
+    if not isinstance(chain, Chain):
+        raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
+    q = jnp.asarray(q)
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(jnp.result_type(float))
+    if q.ndim == 0 or q.shape[-1] != chain.dof:
+        raise ValueError(f"{name} must have shape (..., {chain.dof}) for chain {chain.name!r} "
+                         f"(dof={chain.dof}), got shape {tuple(q.shape)}")
+    if not isinstance(q, jax.core.Tracer):
+        finite = np.isfinite(np.asarray(q))
+        if not finite.all():
+            idx = np.argwhere(~finite)[0]
+            raise ValueError(f"{name} contains NaN or infinite values (first at index "
+                             f"{tuple(int(i) for i in idx)})")
+    return q
+
+
+# ---------------------------------------------------------------------- jitted cores
+@partial(jax.jit, static_argnums=2)
+def _fk_core(chain, q, ee):
+    return _map_batch(lambda x: _to_matrix(_ee_single(chain, x, ee)), q)
+
+
+@jax.jit
+def _ee_poses_core(chain, q):
+    def one(x):
+        fr = _joint_frames(chain, x)
+        return jnp.stack([_to_matrix(_ee_single(chain, x, e, fr)) for e in range(chain.n_ee)])
+    return _map_batch(one, q)
+
+
+@jax.jit
+def _link_poses_core(chain, q):
+    def one(x):
+        _, M, post, _ = _joint_frames(chain, x)
+        return jnp.stack([_to_matrix(_compose(M[i], _const(post[i])))
+                          for i in range(chain.n_rows)])
+    return _map_batch(one, q)
+
+
+@jax.jit
+def _points_core(chain, q):
+    def one(x):
+        _, M, post, base = _joint_frames(chain, x)
+        pts = jnp.asarray(chain.points).astype(x.dtype)
+        out = []
+        for k, row in enumerate(chain.point_rows):
+            v = [pts[k, 0], pts[k, 1], pts[k, 2]]
+            frame = _const(base) if row < 0 else _compose(M[row], _const(post[row]))
+            out.append(jnp.stack(_apply_point(frame, v)))
+        return jnp.stack(out) if out else jnp.zeros((0, 3), x.dtype)
+    return _map_batch(one, q)
+
+
+@partial(jax.jit, static_argnums=2)
+def _jac_core(chain, q, ee):
+    return _map_batch(lambda x: _jacobian_single(chain, x, ee)[0], q)
+
+
+@partial(jax.jit, static_argnums=2)
+def _fk_jac_core(chain, q, ee):
+    def one(x):
+        J, T = _jacobian_single(chain, x, ee)
+        return _to_matrix(T), J
+    return _map_batch(one, q)
+
+
+@partial(jax.jit, static_argnums=2)
+def _jac_ad_core(chain, q, ee):
+    def one(x):
+        f = lambda y: _to_matrix(_ee_single(chain, y, ee))  # noqa: E731
+        T = f(x)
+        dT = jax.jacfwd(f)(x)  # (4, 4, dof)
+        lin = dT[:3, 3, :]
+        S = jnp.einsum("ijk,lj->ilk", dT[:3, :3, :], T[:3, :3])  # dR R^T, skew per column
+        ang = jnp.stack([S[2, 1], S[0, 2], S[1, 0]])
+        return jnp.concatenate([lin, ang], axis=0)
+    return _map_batch(one, q)
+
+
+# ---------------------------------------------------------------------- public API
+def fk(chain: Chain, q, ee=0):
+    """End-effector pose in the world frame, ``(..., 4, 4)`` (base and tool transforms
+    included). ``ee`` selects the end-effector of a tree by index or name."""
+    return _fk_core(chain, check_q(chain, q), chain.ee_index(ee))
+
+
+def ee_poses(chain: Chain, q):
+    """Poses of all end-effectors, ``(..., n_ee, 4, 4)``."""
+    return _ee_poses_core(chain, check_q(chain, q))
+
+
+def link_poses(chain: Chain, q):
+    """World poses of every row's child link frame, ``(..., n_rows, 4, 4)`` (fixed rows
+    included; for a DH chain row i is DH frame i)."""
+    return _link_poses_core(chain, check_q(chain, q))
+
+
+def task_points(chain: Chain, q):
+    """World positions of the chain's task points, ``(..., n_points, 3)``."""
+    return _points_core(chain, check_q(chain, q))
+
+
+def jacobian(chain: Chain, q, ee=0):
+    """Geometric Jacobian of end-effector ``ee``, ``(..., 6, dof)``: linear velocity rows
+    first, then angular velocity (thesis eq. 2.5), both in the world frame, the linear part
+    taken at the end-effector origin."""
+    return _jac_core(chain, check_q(chain, q), chain.ee_index(ee))
+
+
+def fk_and_jacobian(chain: Chain, q, ee=0):
+    """``(fk(chain, q, ee), jacobian(chain, q, ee))`` computed in one pass."""
+    return _fk_jac_core(chain, check_q(chain, q), chain.ee_index(ee))
+
+
+def jacobian_autodiff(chain: Chain, q, ee=0):
+    """The geometric Jacobian obtained by ``jax.jacfwd`` of :func:`fk`: linear rows are
+    ``d p / d q``, angular rows ``vee(dR/dq R^T)``. Agrees with :func:`jacobian`."""
+    return _jac_ad_core(chain, check_q(chain, q), chain.ee_index(ee))
