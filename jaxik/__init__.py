@@ -1,6 +1,7 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
 from .chain import Chain, JointSpec
+from .robots import load_robot, robot_info, robot_names
 from .kinematics import (
     ee_poses,
     fk,
@@ -16,6 +17,9 @@ __version__ = "0.1.0"
 __all__ = [
     "Chain",
     "JointSpec",
+    "load_robot",
+    "robot_names",
+    "robot_info",
     "fk",
     "ee_poses",
     "link_poses",

@@ -250,7 +250,7 @@ class Chain:
             if v.shape != (3,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"task point {pt_name!r} must be a finite 3-vector, got {xyz!r}")
             pts.append(v)
-        return dataclasses.replace(
+        return _frozen(dataclasses.replace(
             proto,
             pre=np.stack(pre) if n else np.zeros((0, 4, 4)),
             post=np.stack(post) if n else np.zeros((0, 4, 4)),
@@ -260,7 +260,7 @@ class Chain:
             tools=np.stack(tools) if tools else np.zeros((0, 4, 4)),
             points=np.stack(pts) if pts else np.zeros((0, 3)),
             ee_rows=tuple(ee_rows), ee_names=tuple(ee_names),
-            point_rows=tuple(pt_rows), point_names=tuple(pt_names))
+            point_rows=tuple(pt_rows), point_names=tuple(pt_names)))
 
     @classmethod
     def from_dh(cls, rows, *, convention: str, angle_unit: str, length_unit: str,
@@ -308,11 +308,11 @@ class Chain:
         i = self.ee_index(ee)
         tools = np.array(self.tools, dtype=np.float64, copy=True)
         tools[i] = tf.check_homogeneous(tool, "tool")
-        return dataclasses.replace(self, tools=tools)
+        return _frozen(dataclasses.replace(self, tools=tools))
 
     def with_base(self, base) -> "Chain":
         """A copy with the pose of the chain base in the world frame replaced."""
-        return dataclasses.replace(self, base=tf.check_homogeneous(base, "base"))
+        return _frozen(dataclasses.replace(self, base=tf.check_homogeneous(base, "base")))
 
     def with_limits(self, lower, upper) -> "Chain":
         """A copy with new joint limits (radians / metres, shape ``(dof,)``)."""
@@ -329,7 +329,7 @@ class Chain:
                              f"{[self.active_joint_names[i] for i in bad]}")
         limited = tuple(bool(m) and np.isfinite(a) and np.isfinite(b)
                         for m, a, b in zip(self.limited, lo, hi))
-        return dataclasses.replace(self, lower=lo, upper=hi, limited=limited)
+        return _frozen(dataclasses.replace(self, lower=lo, upper=hi, limited=limited))
 
     def with_end_effectors(self, end_effectors: Iterable[tuple]) -> "Chain":
         """A copy with end-effectors ``[(name, link, tool_4x4_or_None), ...]``."""
@@ -340,8 +340,8 @@ class Chain:
             tools.append(np.eye(4) if tool is None else tf.check_homogeneous(tool, f"tool {nm!r}"))
         if not rows:
             raise ValueError("end_effectors must not be empty")
-        return dataclasses.replace(self, ee_rows=tuple(rows), ee_names=tuple(names),
-                                   tools=np.stack(tools))
+        return _frozen(dataclasses.replace(self, ee_rows=tuple(rows), ee_names=tuple(names),
+                                           tools=np.stack(tools)))
 
     def with_points(self, points: Iterable[tuple]) -> "Chain":
         """A copy with task points ``[(name, link, xyz_in_link_frame), ...]`` (metres)."""
@@ -353,8 +353,9 @@ class Chain:
             rows.append(self.row_of_link(link))
             names.append(str(nm))
             pts.append(v)
-        return dataclasses.replace(self, point_rows=tuple(rows), point_names=tuple(names),
-                                   points=np.stack(pts) if pts else np.zeros((0, 3)))
+        return _frozen(dataclasses.replace(
+            self, point_rows=tuple(rows), point_names=tuple(names),
+            points=np.stack(pts) if pts else np.zeros((0, 3))))
 
     def midrange(self) -> np.ndarray:
         """Mid-range configuration (``(lower + upper) / 2``, 0 for unbounded joints)."""
@@ -384,6 +385,15 @@ jax.tree_util.register_dataclass(
 )
 
 
+def _frozen(chain: Chain) -> Chain:
+    """Make the numpy array fields read-only (chains are shared, e.g. by load_robot's cache)."""
+    for f in ("pre", "post", "lower", "upper", "base", "tools", "points"):
+        v = getattr(chain, f)
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    return chain
+
+
 def _scale_translation(T, s: float) -> np.ndarray:
     A = np.array(T, dtype=np.float64, copy=True)
     if A.shape != (4, 4):
@@ -393,8 +403,9 @@ def _scale_translation(T, s: float) -> np.ndarray:
 
 
 def _rows_as_records(rows) -> list[dict]:
-    if hasattr(rows, "to_dict"):  # pandas DataFrame
-        rows = rows.to_dict("records")
+    if hasattr(rows, "to_dict"):  # pandas DataFrame: NaN cells are missing values
+        rows = [{k: v for k, v in r.items() if not (isinstance(v, float) and np.isnan(v))}
+                for r in rows.to_dict("records")]
     out = []
     for i, r in enumerate(rows):
         if not isinstance(r, Mapping):

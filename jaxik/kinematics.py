@@ -3,12 +3,13 @@
 Every function takes ``q`` of shape ``(..., dof)`` (any leading batch shape) and works
 unchanged under ``jax.jit``, ``jax.vmap`` and ``jax.grad``/``jax.jacfwd``.
 
-Implementation note (structure of arrays). A single configuration is evaluated with
-written-out scalar arithmetic on rotation/translation entries (no 4x4 ``matmul`` per joint),
-and the batch is mapped with ``vmap``. Under ``vmap`` every scalar becomes a vector over the
-batch, so the whole chain compiles to a few fused element-wise loops instead of thousands of
-tiny batched matrix products; ``benchmarks/bench_fk.py`` measures the difference. Constant
-transforms of consecutive rows (``post_i @ pre_child``) are pre-multiplied once per call.
+Implementation note. A single configuration is evaluated on (3x3 rotation, 3-vector) pairs with
+written-out three-term sums instead of 4x4 ``matmul`` per joint, only the two columns a
+``Rot_z`` changes are recomputed, and constant transforms of consecutive rows
+(``post_parent @ pre_child``) are pre-multiplied once per call. The batch is mapped with
+``vmap``: the chain then compiles to fused element-wise loops over the batch instead of
+thousands of tiny batched matrix products (``benchmarks/bench_fk.py`` measures the
+difference against that naive formulation).
 """
 
 from __future__ import annotations
@@ -33,50 +34,52 @@ __all__ = [
 ]
 
 
-# ---------------------------------------------------------------------- scalar transforms
-# A transform is (R, p): R a 3x3 nested list of scalars, p a 3-list of scalars.
+# ---------------------------------------------------------------------- small transforms
+# A transform is (R, p) with R (3, 3) and p (3,) for one configuration. Products are written as
+# explicit three-term sums of broadcast element-wise products (no matmul/dot): under vmap they
+# become fused element-wise loops over the batch, which XLA on CPU runs several times faster
+# than a batch of tiny 4x4 matrix products (and compiles in milliseconds).
 
 def _const(T):
-    """4x4 array -> (R, p) nested lists of scalars."""
-    return ([[T[i, j] for j in range(3)] for i in range(3)], [T[i, 3] for i in range(3)])
+    """4x4 array -> (R, p)."""
+    return T[:3, :3], T[:3, 3]
 
 
 def _compose(A, B):
     RA, pA = A
     RB, pB = B
-    R = [[RA[i][0] * RB[0][j] + RA[i][1] * RB[1][j] + RA[i][2] * RB[2][j] for j in range(3)]
-         for i in range(3)]
-    p = [RA[i][0] * pB[0] + RA[i][1] * pB[1] + RA[i][2] * pB[2] + pA[i] for i in range(3)]
+    R = RA[:, 0, None] * RB[None, 0, :] + RA[:, 1, None] * RB[None, 1, :] + RA[:, 2, None] * RB[None, 2, :]
+    p = RA[:, 0] * pB[0] + RA[:, 1] * pB[1] + RA[:, 2] * pB[2] + pA
     return R, p
 
 
 def _apply_point(A, v):
     R, p = A
-    return [R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2] + p[i] for i in range(3)]
+    return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2] + p
 
 
 def _rot_z(A, angle):
     """A @ Rot_z(angle): only the first two columns change."""
     R, p = A
     c, s = jnp.cos(angle), jnp.sin(angle)
-    R2 = [[c * R[i][0] + s * R[i][1], c * R[i][1] - s * R[i][0], R[i][2]] for i in range(3)]
-    return R2, p
+    return jnp.stack([c * R[:, 0] + s * R[:, 1], c * R[:, 1] - s * R[:, 0], R[:, 2]], axis=1), p
 
 
 def _trans_z(A, dist):
     """A @ Trans_z(dist): translate along the third column."""
     R, p = A
-    return R, [p[i] + dist * R[i][2] for i in range(3)]
+    return R, p + dist * R[:, 2]
+
+
+def _cross(a, b):
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _to_matrix(A):
     R, p = A
-    z = jnp.zeros_like(p[0])
-    o = jnp.ones_like(p[0])
-    return jnp.stack([jnp.stack([R[0][0], R[0][1], R[0][2], p[0]]),
-                      jnp.stack([R[1][0], R[1][1], R[1][2], p[1]]),
-                      jnp.stack([R[2][0], R[2][1], R[2][2], p[2]]),
-                      jnp.stack([z, z, z, o])])
+    top = jnp.concatenate([R, p[:, None]], axis=1)
+    bottom = jnp.array([[0, 0, 0, 1]], dtype=R.dtype)
+    return jnp.concatenate([top, bottom], axis=0)
 
 
 # ---------------------------------------------------------------------- single configuration
@@ -126,26 +129,23 @@ def _jacobian_single(chain: Chain, q, ee: int, frames=None):
     pe = T[1]
     row = chain.ee_rows[ee]
     on_path = set(chain.ancestors(row)) if row >= 0 else set()
-    zero = jnp.zeros_like(pe[0])
+    zero = jnp.zeros(6, dtype=pe.dtype)
     cols = []
     for i, kind in enumerate(chain.kinds):
         if kind == FIXED:
             continue
         if i not in on_path:
-            cols.append([zero] * 6)
+            cols.append(zero)
             continue
         R, o = A[i]
-        z = [R[0][2], R[1][2], R[2][2]]
+        z = R[:, 2]
         if kind == REVOLUTE:
-            r = [pe[0] - o[0], pe[1] - o[1], pe[2] - o[2]]
-            lin = [z[1] * r[2] - z[2] * r[1], z[2] * r[0] - z[0] * r[2], z[0] * r[1] - z[1] * r[0]]
-            cols.append(lin + z)
+            cols.append(jnp.concatenate([_cross(z, pe - o), z]))
         else:
-            cols.append(z + [zero, zero, zero])
+            cols.append(jnp.concatenate([z, jnp.zeros_like(z)]))
     if not cols:
         return jnp.zeros((6, 0), q.dtype), T
-    J = jnp.stack([jnp.stack(c) for c in cols], axis=-1)
-    return J, T
+    return jnp.stack(cols, axis=-1), T
 
 
 # ---------------------------------------------------------------------- batching
@@ -209,9 +209,8 @@ def _points_core(chain, q):
         pts = jnp.asarray(chain.points).astype(x.dtype)
         out = []
         for k, row in enumerate(chain.point_rows):
-            v = [pts[k, 0], pts[k, 1], pts[k, 2]]
             frame = _const(base) if row < 0 else _compose(M[row], _const(post[row]))
-            out.append(jnp.stack(_apply_point(frame, v)))
+            out.append(_apply_point(frame, pts[k]))
         return jnp.stack(out) if out else jnp.zeros((0, 3), x.dtype)
     return _map_batch(one, q)
 

@@ -1,0 +1,106 @@
+"""The ``jaxik`` command line: ``jaxik robots``, ``jaxik fk``, ``jaxik solve``.
+
+The command line runs in float64 (it is an application, so it may choose the precision;
+the library itself never changes jax's global configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+def _cmd_robots(args) -> int:
+    from .robots import robot_info, robot_names
+
+    rows = [robot_info(n) for n in robot_names()]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    w = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{w}}  dof  rows  end-effectors              title")
+    for r in rows:
+        ees = ",".join(r["end_effectors"])
+        print(f"{r['name']:<{w}}  {r['dof']:>3}  {r['rows']:>4}  {ees:<26} {r['title']}")
+    return 0
+
+
+def _parse_q(text: str, dof: int, deg: bool, chain) -> np.ndarray:
+    try:
+        vals = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise SystemExit(f"error: --q must be {dof} numbers separated by spaces or commas, got {text!r}")
+    if len(vals) != dof:
+        raise SystemExit(f"error: --q has {len(vals)} values but robot {chain.name!r} has {dof} joints "
+                         f"({', '.join(chain.active_joint_names)})")
+    q = np.asarray(vals, dtype=np.float64)
+    if deg:
+        scale = np.array([np.pi / 180 if k == "revolute" else 1.0 for k in chain.active_kinds])
+        q = q * scale
+    return q
+
+
+def _cmd_fk(args) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from .kinematics import fk
+    from .robots import load_robot
+
+    try:
+        chain = load_robot(args.robot)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}")
+    if args.q is None:
+        q = chain.midrange()
+    else:
+        q = _parse_q(args.q, chain.dof, args.deg, chain)
+    try:
+        T = np.asarray(fk(chain, q, ee=args.ee))
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}")
+    if args.json:
+        print(json.dumps(dict(robot=chain.name, q=q.tolist(), pose=T.tolist())))
+        return 0
+    np.set_printoptions(precision=6, suppress=True)
+    print(f"robot {chain.name} ({chain.dof} dof), end-effector {chain.ee_names[chain.ee_index(args.ee)]!r}")
+    print("q [rad|m]:", q)
+    print("pose (4x4, base frame, metres):")
+    print(T)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jaxik", description="Batched inverse kinematics in JAX.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("robots", help="list the bundled robots")
+    r.add_argument("--json", action="store_true", help="machine-readable output")
+    r.set_defaults(func=_cmd_robots)
+    f = sub.add_parser("fk", help="forward kinematics of a bundled robot")
+    f.add_argument("--robot", required=True, help="bundled robot name (see 'jaxik robots')")
+    f.add_argument("--q", help="joint values, space or comma separated (default: mid-range)")
+    f.add_argument("--deg", action="store_true", help="revolute values in --q are degrees")
+    f.add_argument("--ee", default=0, help="end-effector index or name (trees)")
+    f.add_argument("--json", action="store_true", help="machine-readable output")
+    f.set_defaults(func=_cmd_fk)
+    import importlib.util
+
+    if importlib.util.find_spec("jaxik.solvers.cli") is not None:
+        from .solvers.cli import add_solve_parser
+
+        add_solve_parser(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if isinstance(getattr(args, "ee", 0), str) and args.ee.isdigit():
+        args.ee = int(args.ee)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
