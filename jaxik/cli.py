@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=_cmd_fk)
     import importlib.util
 
-    if importlib.util.find_spec("jaxik.solvers.cli") is not None:
+    if (importlib.util.find_spec("jaxik.solvers") is not None
+            and importlib.util.find_spec("jaxik.solvers.cli") is not None):
         from .solvers.cli import add_solve_parser
 
         add_solve_parser(sub)
