@@ -76,10 +76,11 @@ def _cross(a, b):
 
 
 def _to_matrix(A):
+    """(R, p) with any leading batch axes -> (..., 4, 4). Done on the batched arrays (after
+    ``vmap``) with scatter-style updates, which measured faster on CPU than concatenation."""
     R, p = A
-    top = jnp.concatenate([R, p[:, None]], axis=1)
-    bottom = jnp.array([[0, 0, 0, 1]], dtype=R.dtype)
-    return jnp.concatenate([top, bottom], axis=0)
+    T = jnp.zeros(R.shape[:-2] + (4, 4), R.dtype)
+    return T.at[..., :3, :3].set(R).at[..., :3, 3].set(p).at[..., 3, 3].set(1)
 
 
 # ---------------------------------------------------------------------- single configuration
@@ -182,24 +183,25 @@ def check_q(chain: Chain, q, name: str = "q"):
 # ---------------------------------------------------------------------- jitted cores
 @partial(jax.jit, static_argnums=2)
 def _fk_core(chain, q, ee):
-    return _map_batch(lambda x: _to_matrix(_ee_single(chain, x, ee)), q)
+    return _to_matrix(_map_batch(lambda x: _ee_single(chain, x, ee), q))
 
 
 @jax.jit
 def _ee_poses_core(chain, q):
     def one(x):
         fr = _joint_frames(chain, x)
-        return jnp.stack([_to_matrix(_ee_single(chain, x, e, fr)) for e in range(chain.n_ee)])
-    return _map_batch(one, q)
+        Ts = [_ee_single(chain, x, e, fr) for e in range(chain.n_ee)]
+        return jnp.stack([R for R, _ in Ts]), jnp.stack([p for _, p in Ts])
+    return _to_matrix(_map_batch(one, q))
 
 
 @jax.jit
 def _link_poses_core(chain, q):
     def one(x):
         _, M, post, _ = _joint_frames(chain, x)
-        return jnp.stack([_to_matrix(_compose(M[i], _const(post[i])))
-                          for i in range(chain.n_rows)])
-    return _map_batch(one, q)
+        Ts = [_compose(M[i], _const(post[i])) for i in range(chain.n_rows)]
+        return jnp.stack([R for R, _ in Ts]), jnp.stack([p for _, p in Ts])
+    return _to_matrix(_map_batch(one, q))
 
 
 @jax.jit
@@ -224,8 +226,9 @@ def _jac_core(chain, q, ee):
 def _fk_jac_core(chain, q, ee):
     def one(x):
         J, T = _jacobian_single(chain, x, ee)
-        return _to_matrix(T), J
-    return _map_batch(one, q)
+        return T, J
+    T, J = _map_batch(one, q)
+    return _to_matrix(T), J
 
 
 @partial(jax.jit, static_argnums=2)
