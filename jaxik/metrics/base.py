@@ -1,0 +1,358 @@
+"""The metric protocol and the ways to combine metrics (thesis 5, eq. 5.2 and 5.4).
+
+A metric is a pure function ``metric(T_actual, T_target) -> (..., m)`` on ``(..., 4, 4)`` poses
+with a declared size ``m`` (``metric.size``). Metric objects are frozen dataclasses registered
+as leaf-less pytrees (``jax.tree_util.register_static``): they are hashable, so they can be a
+static argument of ``jax.jit``, and they can also be passed as ordinary arguments.
+
+Composites:
+
+* :class:`Combined` (``"DiCaCo+AxInPr(ijk)"``): the separated pose metric of eq. 5.2, the parts'
+  residuals concatenated in order;
+* :class:`Weighted`: ``e = W f`` (eq. 5.4) with ``W`` an array pytree leaf, so changing the
+  weights never recompiles (pass it as a normal, not a static, argument);
+* :class:`MultiFrame`: several task frames / task points (multiple end-effectors) stacked into
+  one residual: part ``i`` is applied to frame ``i`` of ``(..., n, 4, 4)`` inputs.
+
+Every metric also has ``singular(T_actual, T_target) -> (...,) bool``: True where the residual
+is at (or within a ``sqrt(eps)`` guard band of) a configuration where the metric is genuinely
+singular (its value or Jacobian is clamped there) or vanishes although the poses differ. It is
+False everywhere for metrics without such points. Success must still be judged by the true pose
+error (:mod:`jaxik.metrics.success`), never by a small residual.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Tuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Metric", "PositionMetric", "OrientationMetric", "Combined", "Weighted",
+           "MultiFrame", "check_poses", "guard_tol"]
+
+
+FULL = frozenset({"position", "orientation"})
+
+
+def guard_tol(x) -> float:
+    """The guard band used by the singularity flags: ``sqrt(eps)`` of ``x``'s dtype."""
+    return math.sqrt(float(jnp.finfo(x.dtype).eps))
+
+
+def _as_float(x, name):
+    try:
+        x = jnp.asarray(x)
+    except TypeError as err:
+        raise ValueError(f"{name} must be an array of poses, got {type(x).__name__}") from err
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
+def check_poses(T_actual, T_target, n_frames: int = 1):
+    """Validate a pair of pose arrays and broadcast them to a common shape and dtype.
+
+    ``n_frames == 1``: shapes ``(..., 4, 4)``; otherwise ``(..., n_frames, 4, 4)``. Leading axes
+    broadcast against each other. Raises ``ValueError`` naming the offending argument."""
+    tail = (4, 4) if n_frames == 1 else (n_frames, 4, 4)
+    want = "(..., " + ", ".join(str(s) for s in tail) + ")"
+    Ta = _as_float(T_actual, "T_actual")
+    Tt = _as_float(T_target, "T_target")
+    for name, T in (("T_actual", Ta), ("T_target", Tt)):
+        if T.ndim < len(tail) or tuple(T.shape[T.ndim - len(tail):]) != tail:
+            raise ValueError(f"{name} must have shape {want}, got shape {tuple(T.shape)}")
+    try:
+        lead = np.broadcast_shapes(Ta.shape[:Ta.ndim - len(tail)], Tt.shape[:Tt.ndim - len(tail)])
+    except ValueError as err:
+        raise ValueError(f"the batch shapes of T_actual {tuple(Ta.shape)} and T_target "
+                         f"{tuple(Tt.shape)} do not broadcast") from err
+    dtype = jnp.result_type(Ta.dtype, Tt.dtype)
+    Ta = jnp.broadcast_to(Ta.astype(dtype), lead + tail)
+    Tt = jnp.broadcast_to(Tt.astype(dtype), lead + tail)
+    return Ta, Tt
+
+
+class Metric:
+    """Base class. Subclasses are frozen dataclasses implementing ``key``, ``size``,
+    ``_evaluate(Ta, Tt)`` on validated ``(..., [n,] 4, 4)`` arrays and optionally
+    ``_singular``."""
+
+    #: frames consumed from the pose arrays (1, or n for :class:`MultiFrame`)
+    n_frames = 1
+
+    @property
+    def constrains(self) -> frozenset:
+        """Which of ``{"position", "orientation"}`` the residual pins down completely (its
+        zero set restricted to that part is exactly "equal")."""
+        return frozenset()
+
+    @property
+    def partial(self) -> bool:
+        """True when the zero set is larger than "poses equal" by design (a partial task:
+        position only, orientation only, a subset of coordinates or of axes)."""
+        return self.constrains != FULL
+
+    @property
+    def key(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    @property
+    def size(self) -> int:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def __call__(self, T_actual, T_target):
+        """Residual ``(..., size)``; shapes broadcast over leading axes."""
+        Ta, Tt = check_poses(T_actual, T_target, self.n_frames)
+        return self._evaluate(Ta, Tt)
+
+    def singular(self, T_actual, T_target):
+        """``(...,)`` booleans: near a singular point or spurious zero of this metric."""
+        Ta, Tt = check_poses(T_actual, T_target, self.n_frames)
+        return self._singular(Ta, Tt)
+
+    def _singular(self, Ta, Tt):
+        lead = Ta.shape[:Ta.ndim - (2 if self.n_frames == 1 else 3)]
+        return jnp.zeros(lead, bool)
+
+    def __add__(self, other):
+        if not isinstance(other, Metric):
+            return NotImplemented
+        return Combined(_parts(self) + _parts(other))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.key!r}, size={self.size})"
+
+
+def _parts(m: Metric) -> tuple:
+    return m.parts if isinstance(m, Combined) else (m,)
+
+
+class PositionMetric(Metric):
+    """A metric on the translation parts only (thesis 5.1). ``on_points(p_actual, p_target)``
+    evaluates it on ``(..., 3)`` points (task points)."""
+
+    @property
+    def constrains(self) -> frozenset:
+        return frozenset({"position"})
+
+    def on_points(self, p_actual, p_target):
+        pa = _as_float(p_actual, "p_actual")
+        pt = _as_float(p_target, "p_target")
+        for name, p in (("p_actual", pa), ("p_target", pt)):
+            if p.ndim < 1 or p.shape[-1] != 3:
+                raise ValueError(f"{name} must have shape (..., 3), got shape {tuple(p.shape)}")
+        dtype = jnp.result_type(pa.dtype, pt.dtype)
+        return self._points(pa.astype(dtype), pt.astype(dtype))
+
+    def _evaluate(self, Ta, Tt):
+        return self._points(Ta[..., :3, 3], Tt[..., :3, 3])
+
+
+class OrientationMetric(Metric):
+    """A metric on the rotation parts only (thesis 5.2). ``on_rotations(R_actual, R_target)``
+    evaluates it on ``(..., 3, 3)`` rotation matrices."""
+
+    @property
+    def constrains(self) -> frozenset:
+        return frozenset({"orientation"})
+
+    def on_rotations(self, R_actual, R_target):
+        Ra = _as_float(R_actual, "R_actual")
+        Rt = _as_float(R_target, "R_target")
+        for name, R in (("R_actual", Ra), ("R_target", Rt)):
+            if R.ndim < 2 or tuple(R.shape[-2:]) != (3, 3):
+                raise ValueError(f"{name} must have shape (..., 3, 3), got shape "
+                                 f"{tuple(R.shape)}")
+        dtype = jnp.result_type(Ra.dtype, Rt.dtype)
+        lead = np.broadcast_shapes(Ra.shape[:-2], Rt.shape[:-2])
+        Ra = jnp.broadcast_to(Ra.astype(dtype), lead + (3, 3))
+        Rt = jnp.broadcast_to(Rt.astype(dtype), lead + (3, 3))
+        return self._rot(Ra, Rt)
+
+    def _evaluate(self, Ta, Tt):
+        return self._rot(Ta[..., :3, :3], Tt[..., :3, :3])
+
+    def _singular(self, Ta, Tt):
+        return self._rot_singular(Ta[..., :3, :3], Tt[..., :3, :3])
+
+    def _rot_singular(self, Ra, Rt):
+        return jnp.zeros(Ra.shape[:-2], bool)
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class Combined(Metric):
+    """Separated pose metric (eq. 5.2): the residuals of ``parts`` concatenated. Built by
+    ``"DiCaCo+AxInPr(ijk)"`` keys, by ``metric_a + metric_b`` or by
+    :func:`jaxik.metrics.pose_metric`."""
+
+    parts: Tuple[Metric, ...]
+
+    def __post_init__(self):
+        parts = tuple(self.parts)
+        if not parts:
+            raise ValueError("parts must contain at least one metric")
+        for p in parts:
+            if not isinstance(p, Metric) or isinstance(p, (MultiFrame, Weighted)):
+                raise ValueError(f"parts must be single-frame metrics, got {p!r} (wrap a "
+                                 f"Combined in Weighted or MultiFrame instead)")
+        object.__setattr__(self, "parts", parts)
+
+    @property
+    def key(self) -> str:
+        return "+".join(p.key for p in self.parts)
+
+    @property
+    def size(self) -> int:
+        return sum(p.size for p in self.parts)
+
+    @property
+    def constrains(self) -> frozenset:
+        out = frozenset()
+        for p in self.parts:
+            out = out | p.constrains
+        return out
+
+    def _evaluate(self, Ta, Tt):
+        return jnp.concatenate([p._evaluate(Ta, Tt) for p in self.parts], -1)
+
+    def _singular(self, Ta, Tt):
+        out = self.parts[0]._singular(Ta, Tt)
+        for p in self.parts[1:]:
+            out = out | p._singular(Ta, Tt)
+        return out
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class MultiFrame(Metric):
+    """Several task frames (end-effectors or task points) in one residual: ``parts[i]`` is
+    applied to frame ``i`` of ``(..., n, 4, 4)`` pose arrays and the results are concatenated
+    (thesis 5: an end-effector is an ensemble of task points and task frames). Use position
+    metrics for task points (their rotation blocks are ignored)."""
+
+    parts: Tuple[Metric, ...]
+
+    def __post_init__(self):
+        parts = tuple(self.parts)
+        if not parts:
+            raise ValueError("parts must contain at least one metric")
+        for p in parts:
+            if not isinstance(p, Metric) or isinstance(p, (MultiFrame, Weighted)):
+                raise ValueError(f"parts must be single-frame metrics, got {p!r}")
+        object.__setattr__(self, "parts", parts)
+
+    @classmethod
+    def repeat(cls, metric: Metric, n: int) -> "MultiFrame":
+        """The same metric on each of ``n`` frames."""
+        if int(n) < 1:
+            raise ValueError(f"n must be >= 1, got {n!r}")
+        return cls((metric,) * int(n))
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.parts)
+
+    @property
+    def key(self) -> str:
+        return "[" + ", ".join(p.key for p in self.parts) + "]"
+
+    @property
+    def size(self) -> int:
+        return sum(p.size for p in self.parts)
+
+    @property
+    def partial(self) -> bool:
+        return any(p.partial for p in self.parts)
+
+    def _evaluate(self, Ta, Tt):
+        return jnp.concatenate([p._evaluate(Ta[..., i, :, :], Tt[..., i, :, :])
+                                for i, p in enumerate(self.parts)], -1)
+
+    def _singular(self, Ta, Tt):
+        out = self.parts[0]._singular(Ta[..., 0, :, :], Tt[..., 0, :, :])
+        for i, p in enumerate(self.parts[1:], 1):
+            out = out | p._singular(Ta[..., i, :, :], Tt[..., i, :, :])
+        return out
+
+
+class Weighted(Metric):
+    """``e = W f`` (thesis eq. 5.4): a weighting matrix ``W`` (``m x p``) applied to the
+    residual ``f`` of ``metric`` (size ``p``). A 1-D ``W`` of length ``p`` is a diagonal
+    weighting. ``W`` is an array pytree leaf (changing its values never recompiles), so pass a
+    ``Weighted`` metric to ``jit`` as an ordinary argument, not a static one.
+
+    As the thesis notes, ``W f`` is an error vector (zero iff the poses are equal) only when
+    ``W`` has full column rank (diagonal: no zero weight); ``partial`` reports that."""
+
+    def __init__(self, metric: Metric, W):
+        if not isinstance(metric, Metric) or isinstance(metric, Weighted):
+            raise ValueError(f"metric must be an unweighted jaxik metric, got {metric!r}")
+        W = jnp.asarray(W)
+        if not jnp.issubdtype(W.dtype, jnp.floating):
+            W = W.astype(jnp.result_type(float))
+        if W.ndim == 1:
+            if W.shape[0] != metric.size:
+                raise ValueError(f"W (diagonal) must have length {metric.size} (the size of "
+                                 f"{metric.key!r}), got shape {tuple(W.shape)}")
+        elif W.ndim == 2:
+            if W.shape[1] != metric.size or W.shape[0] < 1:
+                raise ValueError(f"W must have shape (m, {metric.size}) for {metric.key!r}, "
+                                 f"got shape {tuple(W.shape)}")
+        else:
+            raise ValueError(f"W must be a vector or a matrix, got shape {tuple(W.shape)}")
+        if not isinstance(W, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(W))):
+            raise ValueError("W contains NaN or infinite entries")
+        self.metric = metric
+        self.W = W
+
+    @property
+    def n_frames(self) -> int:
+        return self.metric.n_frames
+
+    @property
+    def key(self) -> str:
+        return f"W*({self.metric.key})"
+
+    @property
+    def size(self) -> int:
+        return self.metric.size if self.W.ndim == 1 else int(self.W.shape[0])
+
+    @property
+    def partial(self) -> bool:
+        if self.metric.partial:
+            return True
+        if isinstance(self.W, jax.core.Tracer):
+            return False
+        W = np.asarray(self.W, dtype=np.float64)
+        if W.ndim == 1:
+            return bool(np.any(W == 0))
+        return bool(np.linalg.matrix_rank(W) < W.shape[1])
+
+    def _evaluate(self, Ta, Tt):
+        f = self.metric._evaluate(Ta, Tt)
+        W = self.W.astype(f.dtype)
+        if W.ndim == 1:
+            return f * W
+        return jnp.einsum("ij,...j->...i", W, f)
+
+    def _singular(self, Ta, Tt):
+        return self.metric._singular(Ta, Tt)
+
+
+jax.tree_util.register_static(Combined)
+jax.tree_util.register_static(MultiFrame)
+jax.tree_util.register_pytree_node(
+    Weighted,
+    lambda w: ((w.W,), w.metric),
+    lambda metric, leaves: _weighted_unflatten(metric, leaves[0]),
+)
+
+
+def _weighted_unflatten(metric, W):
+    obj = object.__new__(Weighted)
+    obj.metric = metric
+    obj.W = W
+    return obj
