@@ -58,10 +58,9 @@ def _apply_point(A, v):
     return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2] + p
 
 
-def _rot_z(A, angle):
-    """A @ Rot_z(angle): only the first two columns change."""
+def _rot_z(A, c, s):
+    """A @ Rot_z(angle) given c = cos(angle), s = sin(angle): only two columns change."""
     R, p = A
-    c, s = jnp.cos(angle), jnp.sin(angle)
     return jnp.stack([c * R[:, 0] + s * R[:, 1], c * R[:, 1] - s * R[:, 0], R[:, 2]], axis=1), p
 
 
@@ -97,6 +96,8 @@ def _joint_frames(chain: Chain, q):
     (``M_i = A_i @ M_i(q)``). The child link frame is ``M_i @ post_i``."""
     pre, post, base = _params(chain, q.dtype)
     qi = chain.q_index
+    # sin/cos of all joints in one vectorised call (contiguous under vmap), not per column
+    cq, sq = jnp.cos(q), jnp.sin(q)
     A, M = [], []
     for i, (kind, parent) in enumerate(zip(chain.kinds, chain.parents)):
         if parent < 0:
@@ -104,7 +105,7 @@ def _joint_frames(chain: Chain, q):
         else:
             Ai = _compose(M[parent], _const(post[parent] @ pre[i]))
         if kind == REVOLUTE:
-            Mi = _rot_z(Ai, q[qi[i]])
+            Mi = _rot_z(Ai, cq[qi[i]], sq[qi[i]])
         elif kind == PRISMATIC:
             Mi = _trans_z(Ai, q[qi[i]])
         else:
