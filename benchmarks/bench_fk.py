@@ -3,7 +3,8 @@
 For N random configurations of PA10 and Panda, in float64 and float32, prints microseconds per
 configuration (after compilation; compile time separately) for
   * jaxik.fk and jaxik.fk_and_jacobian (geometric Jacobian), and
-  * the naive baseline: jax.vmap of a function that multiplies 4x4 DH matrices one by one,
+  * the naive baseline: jax.vmap of a function that builds each row's 4x4 DH matrix (eq. 2.1/2.2)
+    and multiplies them one by one,
     and jax.jacfwd of it for the Jacobian (position rows from d p/dq, angular rows from
     vee(dR/dq R^T)).
 
@@ -22,23 +23,41 @@ import numpy as np
 
 import jaxik
 from jaxik import kinematics as kin
+from jaxik import robots as robot_data
 
 
 def naive_fk(chain):
-    """vmap of a chain of 4x4 products: DH matrix per row built as a dense 4x4, then matmul."""
-    pre, post = np.asarray(chain.pre), np.asarray(chain.post)
-    tool, base = np.asarray(chain.tools[0]), np.asarray(chain.base)
+    """The textbook formulation: for each row build its 4x4 DH matrix (thesis eq. 2.1 or 2.2)
+    from (theta + q, alpha, a, d) and multiply the matrices one by one; vmap over the batch."""
+    d = robot_data._data(chain.name)
+    ka, kl = (np.pi / 180 if d["angle_unit"] == "deg" else 1.0), (1e-3 if d["length_unit"] == "mm" else 1.0)
+    rows = [(r["theta"] * ka, r["alpha"] * ka, r["a"] * kl, r["d"] * kl, r.get("type", "revolute"))
+            for r in d["rows"]]
+    standard = d["convention"] == "standard"
+    tool = np.asarray(chain.tools[0])
+
+    def dh(th, al, a, dd):
+        ct, st = jnp.cos(th), jnp.sin(th)
+        ca, sa = np.cos(al), np.sin(al)
+        z, o = jnp.zeros_like(ct), jnp.ones_like(ct)
+        if standard:  # eq. 2.1
+            m = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                 [z, z + sa, z + ca, z + dd], [z, z, z, o]]
+        else:  # eq. 2.2
+            m = [[ct, -st, z, z + a], [st * ca, ct * ca, z - sa, -dd * sa + z],
+                 [st * sa, ct * sa, z + ca, dd * ca + z], [z, z, z, o]]
+        return jnp.stack([jnp.stack(r) for r in m])
 
     def one(q):
-        dt = q.dtype
-        T = jnp.asarray(base, dt)
-        for i in range(chain.n_rows):
-            c, s = jnp.cos(q[i]), jnp.sin(q[i])
-            z, o = jnp.zeros_like(c), jnp.ones_like(c)
-            Rz = jnp.stack([jnp.stack([c, -s, z, z]), jnp.stack([s, c, z, z]),
-                            jnp.stack([z, z, o, z]), jnp.stack([z, z, z, o])])
-            T = T @ jnp.asarray(pre[i], dt) @ Rz @ jnp.asarray(post[i], dt)
-        return T @ jnp.asarray(tool, dt)
+        T = jnp.eye(4, dtype=q.dtype)
+        j = 0
+        for th, al, a, dd, kind in rows:
+            if kind == "revolute":
+                th, j = th + q[j], j + 1
+            elif kind == "prismatic":
+                dd, j = dd + q[j], j + 1
+            T = T @ dh(jnp.asarray(th, q.dtype), al, a, jnp.asarray(dd, q.dtype))
+        return T @ jnp.asarray(tool, q.dtype)
 
     return one
 
