@@ -1,6 +1,6 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import metrics, rotations
+from . import kdtree, metrics, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .kinematics import (
@@ -16,6 +16,7 @@ from .kinematics import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "kdtree",
     "metrics",
     "rotations",
     "Chain",
