@@ -3,6 +3,7 @@
 from . import kdtree, metrics, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
+from .solvers import IKResult, SolverConfig, Status, solve, solve_batch
 from .kinematics import (
     ee_poses,
     fk,
@@ -22,6 +23,11 @@ __all__ = [
     "Chain",
     "JointSpec",
     "load_robot",
+    "solve",
+    "solve_batch",
+    "SolverConfig",
+    "IKResult",
+    "Status",
     "robot_names",
     "robot_info",
     "fk",

@@ -46,3 +46,32 @@ def test_console_script_entry_point():
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "pose (4x4" in r.stdout
+
+
+def test_solve_command_round_trip_through_files(tmp_path, capsys):
+    import pandas as pd
+
+    chain = jaxik.load_robot("puma")
+    q = chain.random_q(24, seed=3)
+    T = np.asarray(jaxik.fk(chain, q)).reshape(24, 16)
+    src = tmp_path / "targets.csv"
+    np.savetxt(src, T, delimiter=",")
+    out = tmp_path / "solutions.csv"
+    assert main(["solve", "--robot", "puma", "--targets", str(src), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "success" in printed and "solves/s" in printed
+    df = pd.read_csv(out)
+    assert len(df) == 24 and list(df.columns[:6]) == list(chain.active_joint_names)
+    ok = df["success"].to_numpy() == 1
+    assert ok.mean() >= 0.8
+    # every reported success is a real one: FK of the returned joints reaches the target
+    Tq = np.asarray(jaxik.fk(chain, df.iloc[:, :6].to_numpy()))
+    good = jaxik.metrics.thesis_success(Tq[ok], T.reshape(24, 4, 4)[ok])
+    assert np.all(np.asarray(good))
+
+
+def test_solve_command_rejects_malformed_files(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1,2,3\n4,5,6\n")
+    with pytest.raises(SystemExit, match="bad.csv"):
+        main(["solve", "--robot", "puma", "--targets", str(bad), "--quiet"])

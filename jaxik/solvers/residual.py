@@ -1,0 +1,194 @@
+"""Pose residuals, error Jacobians and the success criteria used by the solvers.
+
+The residual is any metric ``metric(T_actual, T_target) -> (m,)`` with a declared ``size``
+(``jaxik.metrics``, selected by the thesis keys such as ``"DiCaCo+AxInPr(ijk)"``). The error
+Jacobian ``J_e = d e / d q`` (thesis eq. 2.7) is obtained by forward-mode autodiff of the
+metric along the exact pose derivatives ``dT/dq_j = ([w_j]x R, v_j)`` given by the geometric
+Jacobian, i.e. the chain rule applied to ``metric(fk(q), T_target)`` without differentiating
+through the kinematics a second time. ``tests/test_solvers.py`` checks it against
+``jax.jacfwd`` of the composed function.
+
+Success is never judged by the residual: :func:`pose_criterion` uses the true pose error
+(position coordinates / distance and rotation angles), as DESIGN.md requires.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from ..kinematics import _jacobian_single, _to_matrix
+
+__all__ = [
+    "resolve_metric",
+    "metric_size",
+    "error_jacobian",
+    "pose_errors",
+    "pose_criterion",
+    "CRITERIA",
+]
+
+CRITERIA = ("thesis", "geodesic")
+
+
+# ---------------------------------------------------------------------- fallback metric
+@dataclass(frozen=True)
+class _BuiltinPoseResidual:
+    """Minimal built-in residual used only when :mod:`jaxik.metrics` is unavailable:
+    DiCaCo (thesis 5.1.1, ``p_a - p_d``) and/or AxInPr (5.2.1.1, ``R_a[:,k].R_d[:,k] - 1`` for
+    the selected axes k)."""
+
+    position: bool
+    axes: tuple
+
+    @property
+    def size(self) -> int:
+        return 3 * int(self.position) + len(self.axes)
+
+    def __call__(self, T_actual, T_target):
+        parts = []
+        if self.position:
+            parts.append(T_actual[..., :3, 3] - T_target[..., :3, 3])
+        if self.axes:
+            dots = jnp.sum(T_actual[..., :3, :3] * T_target[..., :3, :3], axis=-2)  # (...,3)
+            parts.append(dots[..., list(self.axes)] - 1.0)
+        return jnp.concatenate(parts, axis=-1)
+
+
+_AXES = {"i": 0, "j": 1, "k": 2}
+
+
+def _builtin_metric(key: str):
+    parts = [p.strip() for p in key.split("+")]
+    position, axes = False, ()
+    for p in parts:
+        if p.lower() in ("dicaco", "dicaco(xyz)"):
+            position = True
+            continue
+        m = re.fullmatch(r"(?i)axinpr\(([ijk]{2,3})\)", p)
+        if m:
+            axes = tuple(_AXES[c] for c in m.group(1).lower())
+            continue
+        raise ValueError(f"unknown metric {key!r}: jaxik.metrics is not available and the "
+                         f"built-in fallback only knows DiCaCo and AxInPr(...)")
+    return _BuiltinPoseResidual(position, axes)
+
+
+@functools.lru_cache(maxsize=None)
+def _resolve_key(key: str):
+    try:
+        from .. import metrics as _metrics  # written by the metrics issue
+        get = getattr(_metrics, "get")
+    except (ImportError, AttributeError):
+        return _builtin_metric(key)
+    return get(key)
+
+
+def resolve_metric(metric):
+    """A metric key (``"DiCaCo+AxInPr(ijk)"``) or metric object -> a callable with ``.size``."""
+    if isinstance(metric, str):
+        return _resolve_key(metric)
+    if callable(metric):
+        if not hasattr(metric, "size"):
+            raise ValueError("a metric object must declare its residual size as `.size`")
+        return metric
+    raise ValueError(f"metric must be a key string or a metric callable, got {metric!r}")
+
+
+def metric_size(metric) -> int:
+    return int(resolve_metric(metric).size)
+
+
+# ---------------------------------------------------------------------- error Jacobian
+def pose_tangents(T, J6):
+    """``dT/dq_j`` (4, 4, n) from a pose ``T`` (4, 4) and its geometric Jacobian (6, n)."""
+    R = T[:3, :3]
+    v, w = J6[:3], J6[3:]
+    # column c of [w]x R is w x R[:, c]
+    r = R[:, :, None]            # (3, 3, 1): component, column
+    wx, wy, wz = w[0][None, :], w[1][None, :], w[2][None, :]
+    rx, ry, rz = r[0], r[1], r[2]  # (3(col), 1)
+    dR = jnp.stack([wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx])  # (3, 3, n)
+    n = J6.shape[1]
+    top = jnp.concatenate([dR, v[:, None, :]], axis=1)  # (3, 4, n)
+    return jnp.concatenate([top, jnp.zeros((1, 4, n), T.dtype)], axis=0)
+
+
+def error_jacobian(metric, chain, q, T_target, ee: int = 0):
+    """Residual, error Jacobian and pose at one configuration.
+
+    Returns ``(e (m,), J_e (m, n), T (4, 4), J6 (6, n))`` where ``J_e = d metric(fk(q), T_d)/dq``
+    (thesis eq. 2.7) and ``J6`` is the geometric Jacobian (eq. 2.4-2.5)."""
+    metric = resolve_metric(metric)
+    J6, Tl = _jacobian_single(chain, q, ee)
+    T = _to_matrix(Tl)
+    f = lambda X: metric(X, T_target)  # noqa: E731
+    e = f(T)
+    dT = pose_tangents(T, J6)
+    # one jvp per joint, unrolled: a vmap over the joint axis nested inside the caller's
+    # vmap compiles to a pathological loop on CPU (measured ~100x slower)
+    cols = [jax.jvp(f, (T,), (dT[:, :, j],))[1] for j in range(dT.shape[2])]
+    Je = jnp.stack(cols, axis=1) if cols else jnp.zeros(e.shape + (0,), e.dtype)
+    return e, Je, T, J6
+
+
+# ---------------------------------------------------------------------- success criteria
+def pose_errors(T, T_target):
+    """True pose error: position distance (m) and rotation angle of ``R R_d^T`` (rad), both
+    computed robustly (``atan2`` of the sine and cosine parts, accurate near 0 and pi)."""
+    dp = T[..., :3, 3] - T_target[..., :3, 3]
+    pos = jnp.sqrt(jnp.sum(dp * dp, axis=-1))
+    Rrel = jnp.einsum("...ij,...kj->...ik", T[..., :3, :3], T_target[..., :3, :3])
+    tr = Rrel[..., 0, 0] + Rrel[..., 1, 1] + Rrel[..., 2, 2]
+    s = jnp.stack([Rrel[..., 2, 1] - Rrel[..., 1, 2], Rrel[..., 0, 2] - Rrel[..., 2, 0],
+                   Rrel[..., 1, 0] - Rrel[..., 0, 1]], axis=-1)
+    sin2 = jnp.sqrt(jnp.sum(s * s, axis=-1))
+    rot = jnp.arctan2(sin2, tr - 1.0)
+    return pos, rot
+
+
+def constrained_parts(metric) -> tuple:
+    """``(position, orientation)``: which parts of the pose the residual pins down; the
+    success criterion ignores a part the metric does not constrain (a position-only task
+    succeeds whatever the orientation). Metrics without a ``constrains`` attribute are
+    assumed to constrain both."""
+    c = getattr(resolve_metric(metric), "constrains", None)
+    if c is None:
+        m = resolve_metric(metric)
+        if isinstance(m, _BuiltinPoseResidual):
+            return m.position, len(m.axes) >= 2
+        return True, True
+    return "position" in c, "orientation" in c
+
+
+def pose_criterion(kind: str, T, T_target, pos_tol, rot_tol, parts=(True, True)):
+    """Whether a pose meets the success criterion.
+
+    * ``"thesis"`` (section 6.1.10): every position coordinate within ``pos_tol`` (m) and the
+      angle between each pair of corresponding frame axes within ``rot_tol`` (rad);
+    * ``"geodesic"``: position distance <= ``pos_tol`` and rotation angle <= ``rot_tol``
+      (with 1e-6 / 1e-6 this is the strict criterion of the benchmark).
+
+    ``parts = (position, orientation)`` selects which of the two tests apply (see
+    :func:`constrained_parts`)."""
+    check_p, check_r = parts
+    if kind == "thesis":
+        dp = jnp.abs(T[..., :3, 3] - T_target[..., :3, 3])
+        dots = jnp.sum(T[..., :3, :3] * T_target[..., :3, :3], axis=-2)
+        ok_p = jnp.all(dp <= pos_tol, axis=-1)
+        ok_r = jnp.all(dots >= jnp.cos(rot_tol), axis=-1)
+    elif kind == "geodesic":
+        pos, rot = pose_errors(T, T_target)
+        ok_p, ok_r = pos <= pos_tol, rot <= rot_tol
+    else:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {kind!r}")
+    ok = jnp.ones(jnp.shape(ok_p), bool)
+    if check_p:
+        ok = ok & ok_p
+    if check_r:
+        ok = ok & ok_r
+    return ok
