@@ -23,6 +23,8 @@ error (:mod:`jaxik.metrics.success`), never by a small residual.
 
 from __future__ import annotations
 
+import abc
+
 import dataclasses
 import math
 from typing import Tuple
@@ -76,7 +78,7 @@ def check_poses(T_actual, T_target, n_frames: int = 1):
     return Ta, Tt
 
 
-class Metric:
+class Metric(abc.ABC):
     """Base class. Subclasses are frozen dataclasses implementing ``key``, ``size``,
     ``_evaluate(Ta, Tt)`` on validated ``(..., [n,] 4, 4)`` arrays and optionally
     ``_singular``."""
@@ -97,12 +99,14 @@ class Metric:
         return self.constrains != FULL
 
     @property
-    def key(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def key(self) -> str:
+        """The thesis key of this metric, e.g. ``"AxInPr(ijk)"``."""
 
     @property
-    def size(self) -> int:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def size(self) -> int:
+        """Number of residual entries m."""
 
     def __call__(self, T_actual, T_target):
         """Residual ``(..., size)``; shapes broadcast over leading axes."""
