@@ -1,8 +1,9 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import kdtree, metrics, rotations
+from . import kdtree, metrics, multistart, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
+from .multistart import multistart_solve
 from .solvers import IKResult, SolverConfig, Status, solve, solve_batch
 from .kinematics import (
     ee_poses,
@@ -20,6 +21,8 @@ __all__ = [
     "kdtree",
     "metrics",
     "rotations",
+    "multistart",
+    "multistart_solve",
     "Chain",
     "JointSpec",
     "load_robot",

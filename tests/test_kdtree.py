@@ -328,6 +328,10 @@ def test_random_bank_in_limits_and_fk(tmp_path):
     np.testing.assert_allclose(bank.poses, np.asarray(jaxik.fk(ch, bank.q)), atol=1e-12)
     np.testing.assert_array_equal(bank.q, kd.random_configurations(ch, 500, 3))
     assert not np.array_equal(bank.q, kd.random_configurations(ch, 500, 4))
+    # the bank's stream differs from chain.random_q's for the same seed (no target leakage)
+    targets = ch.random_q(500, seed=3)
+    d = np.abs(bank.q[:, None, :] - targets[None, :, :]).max(-1)
+    assert d.min() > 1e-6
 
 
 def test_lattice_eq_3_30():

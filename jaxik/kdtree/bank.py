@@ -88,7 +88,12 @@ def random_configurations(chain: Chain, n: int, seed: int = 0) -> np.ndarray:
     if n > MAX_BANK_SIZE:
         raise ValueError(f"n must be at most {MAX_BANK_SIZE}, got {n}")
     seed = _nonneg_int(seed, "seed")
-    return np.asarray(chain.random_q(n, seed=seed), dtype=np.float64)
+    # A stream of its own (spawn key), so that a bank never repeats the configurations of
+    # ``chain.random_q(n, seed)`` with the same seed: targets drawn that way would otherwise be
+    # found exactly in the bank and kd-tree seeding would look perfect.
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x5EED,)))
+    lo, hi = chain.nominal_limits()
+    return lo + (hi - lo) * rng.random((n, chain.dof))
 
 
 def lattice_configurations(chain_or_limits, resolution: int, offset: float = 0.5) -> np.ndarray:

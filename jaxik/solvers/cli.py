@@ -38,6 +38,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help="strict success: position <= 1e-6 m and rotation <= 1e-6 rad")
     p.add_argument("--restarts", type=int, default=0,
                    help="random restarts for unsuccessful targets")
+    p.add_argument("--seeds", metavar="STRATEGY", default=None,
+                   help='multi-start strategy: "serial:K", "kdtree:K", "kdtree:K:parallel", '
+                        '"parallel:K", "race:KEY1|KEY2", "stepwise:D" (default: one start)')
     p.add_argument("--chunk", type=int, default=4096, help="lanes per device batch")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -163,8 +166,16 @@ def run_solve(args) -> int:
     try:
         cfg = make_config(args.config, **over)
         t0 = time.perf_counter()
-        res = solve_batch(chain, T, config=cfg, chunk_size=args.chunk, restarts=args.restarts,
-                          seed=args.seed, progress=not args.quiet)
+        if args.seeds:
+            from ..multistart import multistart_solve
+
+            if args.restarts:
+                raise ValueError("--restarts and --seeds cannot be combined; the strategy "
+                                 "decides the starts")
+            res = multistart_solve(chain, T, strategy=args.seeds, config=cfg, seed=args.seed)
+        else:
+            res = solve_batch(chain, T, config=cfg, chunk_size=args.chunk,
+                              restarts=args.restarts, seed=args.seed, progress=not args.quiet)
         dt = time.perf_counter() - t0
     except ValueError as exc:
         raise SystemExit(f"error: {exc}")
@@ -172,7 +183,8 @@ def run_solve(args) -> int:
     it = res.iterations
     codes, counts = np.unique(res.status, return_counts=True)
     print(f"robot {chain.name} ({chain.dof} dof), {n} targets, config {cfg.name}"
-          f"{' (strict)' if args.strict else ''}")
+          f"{' (strict)' if args.strict else ''}"
+          f"{f', seeds {res.strategy}' if args.seeds else ''}")
     print(f"success {100 * res.success.mean():.2f} %  (pose reached {100 * res.reached.mean():.2f}"
           f" %, in range {100 * res.in_range.mean():.2f} %)")
     print(f"time {dt:.2f} s incl. compilation, {n / dt:,.0f} solves/s")

@@ -15,12 +15,11 @@ Success is never judged by the residual: :func:`pose_criterion` uses the true po
 from __future__ import annotations
 
 import functools
-import re
-from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
+from .. import metrics as _metrics
 from ..kinematics import _jacobian_single, _to_matrix
 
 __all__ = [
@@ -35,57 +34,9 @@ __all__ = [
 CRITERIA = ("thesis", "geodesic")
 
 
-# ---------------------------------------------------------------------- fallback metric
-@dataclass(frozen=True)
-class _BuiltinPoseResidual:
-    """Minimal built-in residual used only when :mod:`jaxik.metrics` is unavailable:
-    DiCaCo (thesis 5.1.1, ``p_a - p_d``) and/or AxInPr (5.2.1.1, ``R_a[:,k].R_d[:,k] - 1`` for
-    the selected axes k)."""
-
-    position: bool
-    axes: tuple
-
-    @property
-    def size(self) -> int:
-        return 3 * int(self.position) + len(self.axes)
-
-    def __call__(self, T_actual, T_target):
-        parts = []
-        if self.position:
-            parts.append(T_actual[..., :3, 3] - T_target[..., :3, 3])
-        if self.axes:
-            dots = jnp.sum(T_actual[..., :3, :3] * T_target[..., :3, :3], axis=-2)  # (...,3)
-            parts.append(dots[..., list(self.axes)] - 1.0)
-        return jnp.concatenate(parts, axis=-1)
-
-
-_AXES = {"i": 0, "j": 1, "k": 2}
-
-
-def _builtin_metric(key: str):
-    parts = [p.strip() for p in key.split("+")]
-    position, axes = False, ()
-    for p in parts:
-        if p.lower() in ("dicaco", "dicaco(xyz)"):
-            position = True
-            continue
-        m = re.fullmatch(r"(?i)axinpr\(([ijk]{2,3})\)", p)
-        if m:
-            axes = tuple(_AXES[c] for c in m.group(1).lower())
-            continue
-        raise ValueError(f"unknown metric {key!r}: jaxik.metrics is not available and the "
-                         f"built-in fallback only knows DiCaCo and AxInPr(...)")
-    return _BuiltinPoseResidual(position, axes)
-
-
 @functools.lru_cache(maxsize=None)
 def _resolve_key(key: str):
-    try:
-        from .. import metrics as _metrics  # written by the metrics issue
-        get = getattr(_metrics, "get")
-    except (ImportError, AttributeError):
-        return _builtin_metric(key)
-    return get(key)
+    return _metrics.get(key)
 
 
 def resolve_metric(metric):
@@ -158,9 +109,6 @@ def constrained_parts(metric) -> tuple:
     assumed to constrain both."""
     c = getattr(resolve_metric(metric), "constrains", None)
     if c is None:
-        m = resolve_metric(metric)
-        if isinstance(m, _BuiltinPoseResidual):
-            return m.position, len(m.axes) >= 2
         return True, True
     return "position" in c, "orientation" in c
 
