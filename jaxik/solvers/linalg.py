@@ -143,3 +143,14 @@ def damped_solve(J, r, lam2, winv=None, extra=None):
     y = spd_solve(M, rhs)
     k = JTr.reshape(n, -1).shape[1]
     return y[:, :k].reshape((n,) + r.shape[1:]), y[:, k:].reshape((n,) + extra.shape[1:])
+
+
+def manipulability(J):
+    """``det(J J^T)`` (eq. 3.24; ``det(J^T J)`` when J has fewer columns than rows), as the
+    squared product of the Cholesky pivots of the Gram matrix."""
+    m, n = J.shape
+    _, inv = chol_factor(gram(J, rows=m <= n))
+    p = 1.0
+    for v in inv:
+        p = p * v
+    return 1.0 / (p * p)

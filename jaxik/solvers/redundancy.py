@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics import _jacobian_single
-from .linalg import chol_factor, damped_solve, gram
+from .linalg import damped_solve, manipulability
 from .residual import error_jacobian, resolve_metric
 
 __all__ = [
@@ -66,8 +66,19 @@ def _limits(chain, dtype):
 
 
 # ---------------------------------------------------------------------- joint limits
+class _JointLimitCost:
+    """Shared part of the joint-limit costs: ``_grad(q, lo, hi, mask)`` gives dg/dq; the
+    self-motion is ``-gain * a * grad`` (``a``: joint-map multipliers, 1 without mapping)."""
+
+    def gradient(self, ctx: Context):
+        return self._grad(ctx.q, ctx.lo, ctx.hi, ctx.mask)
+
+    def motion(self, ctx: Context):
+        return -self.gain * ctx.a * self.gradient(ctx)
+
+
 @dataclass(frozen=True)
-class JointMidrange:
+class JointMidrange(_JointLimitCost):
     """Liegeois' joint mid-range cost (eq. 3.36):
     ``g(q) = 1/(2n) sum_j ((q_j - qbar_j) / (q_hj - q_lj))^2`` over the limited joints."""
 
@@ -81,11 +92,6 @@ class JointMidrange:
         g = (q - 0.5 * (hi + lo)) / (n * rng * rng)
         return jnp.where(m, g, 0.0)
 
-    def gradient(self, ctx: Context):
-        return self._grad(ctx.q, ctx.lo, ctx.hi, ctx.mask)
-
-    def motion(self, ctx: Context):
-        return -self.gain * ctx.a * self.gradient(ctx)
 
     def value(self, chain, q):
         lo, hi, m = _limits(chain, q.dtype)
@@ -96,7 +102,7 @@ class JointMidrange:
 
 
 @dataclass(frozen=True)
-class ZghalCost:
+class ZghalCost(_JointLimitCost):
     """Zghal's joint-limit cost (eq. 3.37):
     ``g(q) = 1/4 sum_j (q_hj - q_lj)^2 / ((q_hj - q_j)(q_j - q_lj))``, infinite at the limits.
 
@@ -115,11 +121,6 @@ class ZghalCost:
         g = rng * rng * (2.0 * q - hi - lo) / (4.0 * jnp.maximum(den * den, floor))
         return jnp.where(m, g, 0.0)
 
-    def gradient(self, ctx: Context):
-        return self._grad(ctx.q, ctx.lo, ctx.hi, ctx.mask)
-
-    def motion(self, ctx: Context):
-        return -self.gain * ctx.a * self.gradient(ctx)
 
     def value(self, chain, q):
         lo, hi, m = _limits(chain, q.dtype)
@@ -133,14 +134,7 @@ class ZghalCost:
 def _manipulability(chain, q, ee):
     """``det(J J^T)`` of the geometric Jacobian (eq. 3.24; for n < 6 ``det(J^T J)``),
     computed as the squared product of the Cholesky pivots."""
-    J6, _ = _jacobian_single(chain, q, ee)
-    m, n = J6.shape
-    G = gram(J6, rows=m <= n)
-    _, inv = chol_factor(G)
-    p = 1.0
-    for v in inv:
-        p = p * v
-    return 1.0 / (p * p)
+    return manipulability(_jacobian_single(chain, q, ee)[0])
 
 
 @dataclass(frozen=True)

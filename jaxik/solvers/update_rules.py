@@ -165,13 +165,7 @@ def manipulability_damping(J, lam0, mu0):
     """Damping factor from the manipulability (eq. 3.29) with ``mu = det(J J^T)`` (eq. 3.24;
     in the virtual space ``det(J_e A^2 J_e^T)``): ``lam0 (1 - mu/mu0)`` below the threshold
     ``mu0``, 0 above it."""
-    from .linalg import chol_factor, gram
+    from .linalg import manipulability
 
-    m, n = J.shape
-    G = gram(J, rows=m <= n)
-    _, inv = chol_factor(G)
-    p = 1.0
-    for v in inv:
-        p = p * v
-    mu = 1.0 / (p * p)
+    mu = manipulability(J)
     return jnp.where(mu >= mu0, 0.0, lam0 * (1.0 - mu / mu0))
