@@ -202,3 +202,24 @@ def test_bad_inputs_raise(setup):
         ms.race(chain, T, [], config=CFG)
     with pytest.raises(ValueError, match="jit"):
         jax.jit(lambda t: ms.multistart_solve(chain, t, "single", config=CFG).q)(T)
+
+
+def test_solve_batch_and_cli_accept_seeds(setup, tmp_path, monkeypatch, capsys):
+    from jaxik.cli import main
+
+    chain, T = setup["chain"], setup["T"][:32]
+    base = jaxik.solve_batch(chain, T, config=CFG)
+    r = jaxik.solve_batch(chain, T, config=CFG, seeds="parallel:4")
+    assert r.strategy.startswith("parallel") and r.trial.shape == (32,)
+    assert r.success.mean() >= base.success.mean()
+    ref = ms.multistart_solve(chain, T, "parallel:4", config=CFG)
+    np.testing.assert_array_equal(r.success, ref.success)
+    np.testing.assert_array_equal(r.trial, ref.trial)
+    with pytest.raises(ValueError, match="restarts and seeds"):
+        jaxik.solve_batch(chain, T, seeds="parallel:4", restarts=2)
+    with pytest.raises(ValueError, match="strategy"):
+        jaxik.solve_batch(chain, T, seeds="bogus:3")
+    monkeypatch.setenv("JAXIK_CACHE", str(tmp_path))
+    assert main(["solve", "--robot", "pa10", "--random", "16", "--seed", "5", "--mni", "15",
+                 "--seeds", "parallel:4", "--quiet"]) == 0
+    assert "seeds parallel" in capsys.readouterr().out

@@ -67,7 +67,7 @@ def _random_q(chain: Chain, seed: int, idx: np.ndarray, attempt: np.ndarray) -> 
 
 def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int = 4096,
                 round_iters: int = 10, min_chunk: int = 64, restarts: int = 0, seed: int = 0,
-                progress=False, **overrides) -> IKResult:
+                progress=False, seeds: str | None = None, **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with a shape-stable compiled core.
 
     Arguments are those of :func:`jaxik.solvers.solve`, plus: ``chunk_size`` (lanes on the
@@ -77,7 +77,20 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int
     ``progress`` (True: a status line on stderr; a callable: called with a dict after each
     round). Returns an :class:`IKResult` of numpy arrays with the targets' leading shape.
     Must be called outside ``jit`` (it schedules work on the host).
+
+    ``seeds``: a multi-start strategy of :func:`jaxik.multistart.multistart_solve`
+    (``"serial:K"``, ``"kdtree:K"``, ``"kdtree:K:parallel"``, ``"parallel:K"``,
+    ``"race:KEY1|KEY2"``, ``"stepwise:D"``); the result then also reports the winning
+    ``trial`` of each target (a :class:`jaxik.multistart.MultiStartResult`).
     """
+    if seeds is not None:
+        if int(restarts):
+            raise ValueError("restarts and seeds cannot be combined: the seeds strategy "
+                             "decides the starting points")
+        from ..multistart import multistart_solve
+
+        return multistart_solve(chain, T_target, strategy=seeds, q0=q0, config=config,
+                                seed=seed, **overrides)
     T, q0, cfg, lead = prepare(chain, T_target, q0, config, overrides)
     if isinstance(T, jax.core.Tracer):
         raise ValueError("solve_batch schedules work on the host and cannot run under jit; "

@@ -166,16 +166,8 @@ def run_solve(args) -> int:
     try:
         cfg = make_config(args.config, **over)
         t0 = time.perf_counter()
-        if args.seeds:
-            from ..multistart import multistart_solve
-
-            if args.restarts:
-                raise ValueError("--restarts and --seeds cannot be combined; the strategy "
-                                 "decides the starts")
-            res = multistart_solve(chain, T, strategy=args.seeds, config=cfg, seed=args.seed)
-        else:
-            res = solve_batch(chain, T, config=cfg, chunk_size=args.chunk,
-                              restarts=args.restarts, seed=args.seed, progress=not args.quiet)
+        res = solve_batch(chain, T, config=cfg, chunk_size=args.chunk, restarts=args.restarts,
+                          seed=args.seed, progress=not args.quiet, seeds=args.seeds)
         dt = time.perf_counter() - t0
     except ValueError as exc:
         raise SystemExit(f"error: {exc}")
