@@ -326,19 +326,25 @@ def single_start(chain: Chain, T_target, q0=None, config=None, *, round_iters: i
     return _finish(out, tr, nt, lead, "single")
 
 
+def _random_trials(chain, T_target, k, q0, config, seed, iters_per_trial, round_iters,
+                   overrides, parallel):
+    k = _positive_int(k, "k")
+    T, q, cfg, lead = _prep(chain, T_target, q0, config, overrides)
+    rnd = _random_starts(chain, k - 1, seed, T.dtype)
+    starts = np.concatenate([q[:, None, :], np.broadcast_to(rnd, (len(T),) + rnd.shape)], 1)
+    out, tr, nt = _solve_starts(chain, cfg, T, starts, _round_iters(round_iters), parallel,
+                                _check_iters(iters_per_trial))
+    return _finish(out, tr, nt, lead, f"{'parallel' if parallel else 'serial'}:{k}")
+
+
 def serial_trials(chain: Chain, T_target, k: int = 3, q0=None, config=None, *, seed: int = 0,
                   iters_per_trial: int | None = None, round_iters: int = 5,
                   **overrides) -> MultiStartResult:
     """Test 8 (MSPT-k): up to ``k`` trials of ``MNI // k`` iterations (or
     ``iters_per_trial``), trial 0 from ``q0``, the others from random in-limit configurations
     (drawn from ``seed``); only unsolved targets go on to the next trial."""
-    k = _positive_int(k, "k")
-    T, q, cfg, lead = _prep(chain, T_target, q0, config, overrides)
-    rnd = _random_starts(chain, k - 1, seed, T.dtype)
-    starts = np.concatenate([q[:, None, :], np.broadcast_to(rnd, (len(T),) + rnd.shape)], 1)
-    out, tr, nt = _solve_starts(chain, cfg, T, starts, _round_iters(round_iters), False,
-                                _check_iters(iters_per_trial))
-    return _finish(out, tr, nt, lead, f"serial:{k}")
+    return _random_trials(chain, T_target, k, q0, config, seed, iters_per_trial, round_iters,
+                          overrides, parallel=False)
 
 
 def parallel_trials(chain: Chain, T_target, k: int = 8, q0=None, config=None, *,
@@ -346,13 +352,8 @@ def parallel_trials(chain: Chain, T_target, k: int = 8, q0=None, config=None, *,
                     **overrides) -> MultiStartResult:
     """``q0`` and ``k - 1`` random starts iterated at once (full MNI each, or
     ``iters_per_trial``); a target's trials stop after the round in which one succeeded."""
-    k = _positive_int(k, "k")
-    T, q, cfg, lead = _prep(chain, T_target, q0, config, overrides)
-    rnd = _random_starts(chain, k - 1, seed, T.dtype)
-    starts = np.concatenate([q[:, None, :], np.broadcast_to(rnd, (len(T),) + rnd.shape)], 1)
-    out, tr, nt = _solve_starts(chain, cfg, T, starts, _round_iters(round_iters), True,
-                                _check_iters(iters_per_trial))
-    return _finish(out, tr, nt, lead, f"parallel:{k}")
+    return _random_trials(chain, T_target, k, q0, config, seed, iters_per_trial, round_iters,
+                          overrides, parallel=True)
 
 
 _INDEX_CACHE: dict = {}

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import metrics as _metrics
+from ..rotations import angle_between
 from ..kinematics import _jacobian_single, _to_matrix
 
 __all__ = [
@@ -93,13 +94,7 @@ def pose_errors(T, T_target):
     computed robustly (``atan2`` of the sine and cosine parts, accurate near 0 and pi)."""
     dp = T[..., :3, 3] - T_target[..., :3, 3]
     pos = jnp.sqrt(jnp.sum(dp * dp, axis=-1))
-    Rrel = jnp.einsum("...ij,...kj->...ik", T[..., :3, :3], T_target[..., :3, :3])
-    tr = Rrel[..., 0, 0] + Rrel[..., 1, 1] + Rrel[..., 2, 2]
-    s = jnp.stack([Rrel[..., 2, 1] - Rrel[..., 1, 2], Rrel[..., 0, 2] - Rrel[..., 2, 0],
-                   Rrel[..., 1, 0] - Rrel[..., 0, 1]], axis=-1)
-    sin2 = jnp.sqrt(jnp.sum(s * s, axis=-1))
-    rot = jnp.arctan2(sin2, tr - 1.0)
-    return pos, rot
+    return pos, angle_between(T[..., :3, :3], T_target[..., :3, :3])
 
 
 def constrained_parts(metric) -> tuple:
