@@ -3,7 +3,7 @@
 from . import kdtree, metrics, multistart, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
-from .multistart import multistart_solve
+from .multistart import RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve
 from .solvers import IKResult, SolverConfig, Status, solve, solve_batch
 from .kinematics import (
     ee_poses,
@@ -23,6 +23,8 @@ __all__ = [
     "rotations",
     "multistart",
     "multistart_solve",
+    "RECOMMENDED_CONFIG",
+    "RECOMMENDED_SEEDS",
     "Chain",
     "JointSpec",
     "load_robot",

@@ -74,11 +74,19 @@ from .solvers.api import _final_core, _init_core, _run_core, prepare
 from .solvers.batch import _gather, _mark_done, _pow2_at_least
 from .solvers.config import SolverConfig, make_config
 
-__all__ = ["MultiStartResult", "STRATEGIES", "parse_strategy", "multistart_solve",
+__all__ = ["MultiStartResult", "STRATEGIES", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS", "parse_strategy", "multistart_solve",
            "single_start", "serial_trials", "kdtree_trials", "parallel_trials", "race",
            "stepwise", "midpose", "default_seed_index"]
 
 STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise")
+
+#: jaxik's recommended settings for pose projection (position and orientation of one
+#: end-effector). The rotation-vector residual ReOrVe(IDTY) (log of the relative rotation)
+#: is linear in the angle, so the iterations converge quadratically to any tolerance, where
+#: AxInPr(ijk) (the thesis's choice, quadratic in the angle) only halves the angle per step.
+RECOMMENDED_CONFIG = "DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI60"
+#: the multi-start strategy that goes with :data:`RECOMMENDED_CONFIG`.
+RECOMMENDED_SEEDS = "kdtree:10:parallel"
 
 _FIELDS = ("q", "success", "reached", "in_range", "iterations", "pos_err", "rot_err",
            "residual_norm", "status")
