@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,12 +16,17 @@ from .residual import metric_size
 __all__ = ["solve", "default_q0", "check_targets", "prepare"]
 
 #: incremented each time the jitted core is traced (tests assert no recompiles)
-TRACE_COUNT = {"solve": 0, "init": 0, "run": 0, "final": 0}
+TRACE_COUNT = {"solve": 0, "init": 0, "run": 0, "final": 0, "seeded": 0}
 
 
 def default_q0(chain: Chain) -> np.ndarray:
     """The thesis's reference start (6.1.11): ``q0 = q_l + 0.3 (q_h - q_l)`` (nominal limits
     for unbounded joints)."""
+    if isinstance(chain.lower, jax.core.Tracer) or isinstance(chain.upper, jax.core.Tracer):
+        # a chain passed through jit as an argument: the same formula on the traced limits
+        lo = jnp.where(jnp.isfinite(chain.lower), chain.lower, -np.pi)
+        hi = jnp.where(jnp.isfinite(chain.upper), chain.upper, np.pi)
+        return lo + 0.3 * (hi - lo)
     lo, hi = chain.nominal_limits()
     return lo + 0.3 * (hi - lo)
 
@@ -97,6 +104,27 @@ def _solve_core(chain, cfg, T, q0):
     return jax.vmap(lambda t, q: solve_lane(chain, cfg, t, q))(T, q0)
 
 
+def bank_index(chain, strategy, bank, cfg, seed):
+    """The seed index a kdtree ``strategy`` needs (None for the other strategies)."""
+    from ..multistart import parse_strategy
+    from ..seeded import _as_index
+
+    if not parse_strategy(strategy)[0] == "kdtree":
+        if bank is not None:
+            raise ValueError(f"bank is only used by the kdtree strategy, got seeds={strategy!r}")
+        return None
+    return _as_index(chain, bank, cfg.ee, seed)
+
+
+@partial(jax.jit, static_argnames=("strategy", "seed", "round_iters", "iters_per_trial"))
+def _seeded_core(chain, cfg, T, q0, index, *, strategy, seed, round_iters, iters_per_trial):
+    from ..seeded import seeded_solve
+
+    TRACE_COUNT["seeded"] += 1
+    return seeded_solve(chain, cfg, T, q0, strategy, bank=index, seed=seed,
+                        round_iters=round_iters, iters_per_trial=iters_per_trial)
+
+
 @jax.jit
 def _init_core(chain, cfg, T, q0):
     TRACE_COUNT["init"] += 1
@@ -115,8 +143,9 @@ def _final_core(chain, cfg, T, state):
     return jax.vmap(lambda t, s: finalize_lane(chain, cfg, t, s))(T, state)
 
 
-def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None,
-          **overrides) -> IKResult:
+def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None, *,
+          seeds: str | None = None, bank=None, seed: int = 0, round_iters: int = 5,
+          iters_per_trial: int | None = None, **overrides) -> IKResult:
     """Solve inverse kinematics for target poses ``T_target`` of shape ``(..., 4, 4)``.
 
     ``q0``: start configuration(s), ``(dof,)`` or ``(..., dof)`` broadcasting to the targets;
@@ -131,6 +160,17 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     float64; float64 is needed for tolerances below ~1e-5). Invalid inputs raise ValueError
     when concrete; under a caller's jit a non-finite target yields ``success=False`` and
     ``status == Status.INVALID_TARGET`` with a finite ``q``.
+
+    ``seeds``: a multi-start strategy (``"serial:K"``, ``"kdtree:K"``, ``"kdtree:K:parallel"``,
+    ``"parallel:K"``, ``"race:KEY1|KEY2"``, ``"stepwise:D"``, see :mod:`jaxik.seeded`),
+    traced into the same computation, so it also works under ``jit``. The result is then a
+    :class:`jaxik.seeded.SeededResult` (the IKResult fields plus ``trial`` and
+    ``n_trials``). ``bank`` (kdtree: a :class:`jaxik.kdtree.SeedIndex` / ``SeedBank``; default
+    the RND10000 bank of ``seed``), ``seed`` (random starts), ``round_iters`` (iterations
+    between checks that stop a solved target's other trials) and ``iters_per_trial``
+    (default: the full MNI for parallel trials, ``MNI // K`` for serial ones) go with it.
+    On CPU, :func:`jaxik.solve_batch` with the same ``seeds`` is faster for large batches
+    (it compacts finished lanes away on the host).
     """
     T, q0, cfg, lead = prepare(chain, T_target, q0, config, overrides)
     N = T.shape[0]
@@ -138,6 +178,11 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     if Np != N:
         T = jnp.concatenate([T, jnp.broadcast_to(T[:1], (Np - N, 4, 4))])
         q0 = jnp.concatenate([q0, jnp.broadcast_to(q0[:1], (Np - N,) + q0.shape[1:])])
+    if seeds is not None:
+        res = _seeded_core(chain, cfg, T, q0, bank_index(chain, seeds, bank, cfg, seed),
+                           strategy=seeds, seed=int(seed), round_iters=int(round_iters),
+                           iters_per_trial=iters_per_trial)
+        return jax.tree_util.tree_map(lambda x: x[:N].reshape(lead + x.shape[1:]), res)
     res = _solve_core(chain, cfg, T, q0)
     return jax.tree_util.tree_map(lambda x: x[:N].reshape(lead + x.shape[1:]), res)
 
