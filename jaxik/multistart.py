@@ -40,6 +40,11 @@ Strategies (:func:`multistart_solve` with ``strategy=``):
     the target (position linear, orientation by slerp), solve that (recursively), then resume
     towards the real target from the configuration found, recursively to depth ``D``.
 
+``"A,B,..."`` (cascade)
+    the strategies one after the other: stage B runs only on the targets stage A left
+    unsolved, so a cheap first stage (``kdtree:1``: the nearest bank configuration, full MNI)
+    can solve most targets and the costly ones (``kdtree:10:parallel``) run only where needed.
+
 Winner of a target: the lowest trial index among its successful trials (with the round
 schedule, "first" means "succeeded in the earliest round"; ties go to the lower index);
 when none succeeded, the trial with the smallest normalised pose error
@@ -76,7 +81,7 @@ from .solvers.config import SolverConfig, make_config
 
 __all__ = ["MultiStartResult", "STRATEGIES", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS", "parse_strategy", "multistart_solve",
            "single_start", "serial_trials", "kdtree_trials", "parallel_trials", "race",
-           "stepwise", "midpose", "default_seed_index"]
+           "stepwise", "cascade", "midpose", "default_seed_index"]
 
 STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise")
 
@@ -96,7 +101,9 @@ class MultiStartResult(NamedTuple):
     """The :class:`jaxik.IKResult` fields (numpy arrays with the targets' leading shape) of
     the winning trial of each target, plus ``trial`` (int32: winning trial, -1 where no trial
     succeeded), ``n_trials`` (int32: trials started for the target) and ``strategy`` (the
-    normalised strategy string). ``iterations`` sums over all trials of the target."""
+    normalised strategy string) and ``stage`` (int32: for a cascade ``"A,B"`` the stage that
+    solved the target, -1 where none did; 0 / -1 otherwise). ``iterations`` sums over all
+    trials of the target."""
 
     q: Any
     success: Any
@@ -110,6 +117,7 @@ class MultiStartResult(NamedTuple):
     trial: Any
     n_trials: Any
     strategy: str
+    stage: Any = None
 
     @property
     def success_rate(self) -> float:
@@ -267,9 +275,10 @@ def _pick(sets, n_groups, cfg_score):
 
 def _finish(out, trial, n_trials, lead, name) -> MultiStartResult:
     shaped = {k: v.reshape(lead + v.shape[1:]) for k, v in out.items()}
+    stage = np.where(np.asarray(out["success"], bool), 0, -1).astype(np.int32)
     return MultiStartResult(**shaped, trial=trial.reshape(lead),
                             n_trials=np.asarray(n_trials, np.int32).reshape(lead),
-                            strategy=name)
+                            strategy=name, stage=stage.reshape(lead))
 
 
 def _prep(chain, T_target, q0, config, overrides):
@@ -524,14 +533,73 @@ def stepwise(chain: Chain, T_target, depth: int = 2, q0=None, config=None, *,
     return _finish(r, wp.astype(np.int32), n_tr, lead, f"stepwise:{depth}")
 
 
+def cascade(chain: Chain, T_target, stages, q0=None, config=None, *, bank=None,
+            seed: int = 0, round_iters: int = 5, iters_per_trial: int | None = None,
+            **overrides) -> MultiStartResult:
+    """Strategies one after the other (``"kdtree:1,parallel:8"``): every target is solved
+    by the first stage; the targets it leaves unsolved go on to the next stage, and so on.
+    A cheap first stage solves most targets in a few iterations, so the expensive ones
+    (many parallel trials) only run where they are needed. Per target: the answer of the
+    stage that solved it (else the best of all stages by normalised error), ``stage`` its
+    index, ``trial`` the winning trial within that stage, ``iterations`` and ``n_trials``
+    summed over the stages. ``q0`` is used by the stages that take one (not ``kdtree``)."""
+    if isinstance(stages, str) or not hasattr(stages, "__len__") or len(stages) == 0:
+        raise ValueError("stages must be a non-empty sequence of strategy strings")
+    for st in stages:
+        if parse_strategy(st)[0] == "cascade":
+            raise ValueError(f"stages: a cascade stage cannot itself be a cascade, got {st!r}")
+    T, q, cfg, lead = _prep(chain, T_target, q0, config, overrides)
+    N = len(T)
+    out = None
+    stage = np.full(N, -1, np.int32)
+    todo = np.arange(N)
+    for i, st in enumerate(stages):
+        if len(todo) == 0:
+            break
+        is_kd = parse_strategy(st)[0] == "kdtree"
+        r = multistart_solve(chain, T[todo], st, q0=None if is_kd else q[todo], config=cfg,
+                             bank=bank if is_kd else None, seed=seed, round_iters=round_iters,
+                             iters_per_trial=iters_per_trial)
+        if out is None:
+            out = {k: np.asarray(getattr(r, k)).copy() for k in _FIELDS + ("trial", "n_trials")}
+            out["iterations"] = out["iterations"].astype(np.int64)
+            out["n_trials"] = out["n_trials"].astype(np.int64)
+        else:
+            succ = np.asarray(r.success, bool)
+            better = succ | (_score(r.pos_err, r.rot_err, cfg)
+                             < _score(out["pos_err"][todo], out["rot_err"][todo], cfg))
+            for k in _FIELDS + ("trial",):
+                if k != "iterations":
+                    out[k][todo[better]] = np.asarray(getattr(r, k))[better]
+            out["iterations"][todo] += np.asarray(r.iterations, np.int64)
+            out["n_trials"][todo] += np.asarray(r.n_trials, np.int64)
+        ok = np.asarray(r.success, bool)
+        stage[todo[ok]] = i
+        todo = todo[~ok]
+    out["trial"] = np.where(stage >= 0, out["trial"], -1).astype(np.int32)
+    out["iterations"] = np.minimum(out["iterations"], np.iinfo(np.int32).max).astype(np.int32)
+    trial, n_tr = out.pop("trial"), out.pop("n_trials")
+    res = _finish(out, trial, n_tr, lead, ",".join(stages))
+    return res._replace(stage=stage.reshape(lead))
+
+
 # ---------------------------------------------------------------------- entry point
 def parse_strategy(strategy: str):
     """``"serial:6"`` -> ``("serial", {"k": 6})``, ``"kdtree:10:parallel"``,
-    ``"race:KEY1|KEY2"`` -> ``("race", {"configs": [...]})``, ``"stepwise:3"``, ``"single"``.
+    ``"race:KEY1|KEY2"`` -> ``("race", {"configs": [...]})``, ``"stepwise:3"``, ``"single"``,
+    ``"kdtree:1,parallel:8"`` -> ``("cascade", {"stages": ["kdtree:1", "parallel:8"]})``.
     Raises ValueError naming ``strategy`` for anything else."""
     if not isinstance(strategy, str):
         raise ValueError(f"strategy must be a string such as 'kdtree:10', got "
                          f"{type(strategy).__name__}")
+    if "," in strategy:
+        stages = [t.strip() for t in strategy.split(",")]
+        if any(not t for t in stages):
+            raise ValueError(f"strategy: a cascade is 'A,B' with non-empty stages, got "
+                             f"{strategy!r}")
+        for t in stages:
+            parse_strategy(t)
+        return "cascade", {"stages": stages}
     s = strategy.strip()
     name, _, rest = s.partition(":")
     name = name.strip().lower()
@@ -580,6 +648,9 @@ def multistart_solve(chain: Chain, T_target, strategy: str = "kdtree:10", q0=Non
     ``seed`` for the random starts and the default bank. Host-side (not under ``jit``)."""
     name, kw = parse_strategy(strategy)
     ri = _round_iters(round_iters)
+    if name == "cascade":
+        return cascade(chain, T_target, kw["stages"], q0, config, bank=bank, seed=seed,
+                       round_iters=ri, iters_per_trial=iters_per_trial, **overrides)
     if name == "single":
         return single_start(chain, T_target, q0, config, round_iters=ri, **overrides)
     if name == "race":

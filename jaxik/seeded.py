@@ -1,7 +1,8 @@
 """Multi-start strategies as pure jax: ``jaxik.solve(..., seeds="kdtree:10")``.
 
 The same strategies as :mod:`jaxik.multistart` (``single``, ``serial:K``, ``kdtree:K``,
-``kdtree:K:parallel``, ``parallel:K``, ``race:KEY1|KEY2``, ``stepwise:D``) written as one
+``kdtree:K:parallel``, ``parallel:K``, ``race:KEY1|KEY2``, ``stepwise:D`` and cascades of
+them, ``"kdtree:1,parallel:8"``) written as one
 traced computation, so they run inside a caller's ``jit`` (a training step, a control loop)
 and compose with ``vmap``. :mod:`jaxik.multistart` schedules the same lanes on the host and
 compacts finished ones away, which is faster for large batches on CPU; this module keeps every
@@ -44,8 +45,9 @@ _FIELDS = IKResult._fields
 class SeededResult(NamedTuple):
     """An :class:`jaxik.IKResult` (jax arrays, the targets' leading shape) of each target's
     winning trial, plus ``trial`` (int32: winning trial index, -1 where none succeeded; for
-    ``stepwise`` the number of waypoint poses used) and ``n_trials`` (int32: trials started).
-    ``iterations`` sums over all trials of the target."""
+    ``stepwise`` the number of waypoint poses used), ``n_trials`` (int32: trials started) and
+    ``stage`` (int32: the stage of a cascade ``"A,B"`` that solved the target, 0 for other
+    strategies, -1 where none succeeded). ``iterations`` sums over all trials."""
 
     q: Any
     success: Any
@@ -58,6 +60,7 @@ class SeededResult(NamedTuple):
     status: Any
     trial: Any
     n_trials: Any
+    stage: Any = None
 
 
 # ---------------------------------------------------------------------- lanes
@@ -124,22 +127,23 @@ def _stack(results):
 
 
 # ---------------------------------------------------------------------- strategies
-def _parallel(chain, cfg, T, starts, ri):
-    """All K starts of every target at once; (N, K, dof) starts."""
+def _parallel(chain, cfg, T, starts, ri, active):
+    """All K starts of every ``active`` target at once; (N, K, dof) starts."""
     N, K, n = starts.shape
     Tl = jnp.repeat(T, K, axis=0)
     ql = starts.reshape(N * K, n)
     g = jnp.repeat(jnp.arange(N), K)
-    (s,) = _run_sets(chain, [(cfg, Tl, _init(chain, cfg, Tl, ql), g)], N, ri)
+    s0 = _stop(_init(chain, cfg, Tl, ql), ~active[g])
+    (s,) = _run_sets(chain, [(cfg, Tl, s0, g)], N, ri)
     res = _final(chain, cfg, Tl, s)
     res = jax.tree_util.tree_map(lambda a: a.reshape((N, K) + a.shape[1:]), res)
-    return _pick(res, jnp.ones((N, K), bool), cfg)
+    return _pick(res, jnp.broadcast_to(active[:, None], (N, K)), cfg)
 
 
-def _serial(chain, cfg, T, starts, ri):
-    """Trial k runs only for the targets that trials 0 .. k-1 left unsolved."""
+def _serial(chain, cfg, T, starts, ri, active):
+    """Trial k runs only for the (active) targets that trials 0 .. k-1 left unsolved."""
     N, K, n = starts.shape
-    solved = jnp.zeros((N,), bool)
+    solved = ~active
     results, started = [], []
     g = jnp.arange(N)
     for k in range(K):
@@ -153,13 +157,13 @@ def _serial(chain, cfg, T, starts, ri):
     return _pick(_stack(results), jnp.stack(started, axis=1), cfg)
 
 
-def _race(chain, cfgs, cfg, T, q0, ri):
+def _race(chain, cfgs, cfg, T, q0, ri, active):
     N = T.shape[0]
     g = jnp.arange(N)
-    sets = [(c, T, _init(chain, c, T, q0), g) for c in cfgs]
+    sets = [(c, T, _stop(_init(chain, c, T, q0), ~active), g) for c in cfgs]
     states = _run_sets(chain, sets, N, ri)
     res = _stack([_final(chain, c, T, s) for c, s in zip(cfgs, states)])
-    return _pick(res, jnp.ones((N, len(cfgs)), bool), cfg)
+    return _pick(res, jnp.broadcast_to(active[:, None], (N, len(cfgs))), cfg)
 
 
 def _midpose(Ta, Tb):
@@ -234,31 +238,58 @@ def _as_index(chain, bank, ee, seed):
 
 
 def seeded_solve(chain: Chain, cfg: SolverConfig, T, q0, strategy: str, *, bank=None,
-                 seed: int = 0, round_iters: int = 5, iters_per_trial: int | None = None,
-                 base_cfg: SolverConfig | None = None) -> SeededResult:
+                 seed: int = 0, round_iters: int = 5,
+                 iters_per_trial: int | None = None) -> SeededResult:
     """Run ``strategy`` on prepared inputs ``T`` (N, 4, 4) and ``q0`` (N, dof) with the
-    (dtype-cast) config ``cfg``; traceable. Called by :func:`jaxik.solve` with ``seeds=``."""
-    from .kdtree import lookup
-    from .multistart import (_check_iters, _nonneg_int, _race_configs, _round_iters,
-                             _with_iters, parse_strategy)
-    from .solvers.api import prepare
+    (dtype-cast) config ``cfg``; traceable. Called by :func:`jaxik.solve` with ``seeds=``.
+    A cascade ``"A,B"`` runs stage B on the targets stage A left unsolved (see
+    :func:`jaxik.multistart.cascade`)."""
+    from .multistart import _check_iters, _nonneg_int, _round_iters, parse_strategy
 
     name, kw = parse_strategy(strategy)
     ri = jnp.asarray(_round_iters(round_iters), jnp.int32)
     ipt = _check_iters(iters_per_trial)
     seed = _nonneg_int(seed, "seed")
+    N = T.shape[0]
+    stages = kw["stages"] if name == "cascade" else [strategy]
+    active = jnp.ones((N,), bool)
+    out, stage = None, jnp.full((N,), -1, jnp.int32)
+    for i, st in enumerate(stages):
+        r = _one_strategy(chain, cfg, T, q0, st, bank, seed, ri, ipt, active)
+        succ = r.success & active
+        if out is None:
+            out = r
+        else:
+            better = active & (succ | (_score(r, cfg) < _score(out, cfg)))
+            merged = jax.tree_util.tree_map(
+                lambda a, b: jnp.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), b, a),
+                out, r)
+            out = merged._replace(iterations=out.iterations + r.iterations,
+                                  n_trials=out.n_trials + r.n_trials)
+        stage = jnp.where(succ, i, stage)
+        active = active & ~succ
+    return out._replace(trial=jnp.where(stage >= 0, out.trial, -1).astype(jnp.int32),
+                        stage=stage)
+
+
+def _one_strategy(chain, cfg, T, q0, strategy, bank, seed, ri, ipt, active):
+    from .kdtree import lookup
+    from .multistart import _race_configs, _with_iters, parse_strategy
+    from .solvers.api import prepare
+
+    name, kw = parse_strategy(strategy)
     dtype = T.dtype
     N = T.shape[0]
     if name == "single":
-        return _parallel(chain, cfg, T, q0[:, None, :], ri)
+        return _parallel(chain, cfg, T, q0[:, None, :], ri, active)
     if name == "race":
         cfgs = _race_configs(list(kw["configs"]), cfg)
         cfgs = [prepare(chain, T[:1], q0[:1], c, {})[2] for c in cfgs]
-        return _race(chain, cfgs, cfg, T, q0, ri)
+        return _race(chain, cfgs, cfg, T, q0, ri, active)
     if name == "stepwise":
-        r, wp = _stepwise(chain, cfg, T, q0, jnp.ones((N,), bool), kw["depth"], ri)
+        r, wp = _stepwise(chain, cfg, T, q0, active, kw["depth"], ri)
         return SeededResult(**r._asdict(), trial=wp.astype(jnp.int32),
-                            n_trials=jnp.ones((N,), jnp.int32))
+                            n_trials=active.astype(jnp.int32))
     k = kw["k"]
     parallel = kw.get("parallel", name == "parallel")
     if name == "kdtree":
@@ -271,12 +302,9 @@ def seeded_solve(chain: Chain, cfg: SolverConfig, T, q0, strategy: str, *, bank=
         starts = jnp.concatenate([q0[:, None, :], jnp.broadcast_to(rnd, (N,) + rnd.shape)], 1)
     if parallel:
         c = cfg if ipt is None else _with_iters(cfg, ipt)
-        out = _parallel(chain, c, T, starts, ri)
+        return _parallel(chain, c, T, starts, ri, active)
+    if ipt is None:
+        c = cfg.replace(max_iters=jnp.maximum(jnp.asarray(cfg.max_iters, jnp.int32) // k, 1))
     else:
-        if ipt is None:
-            it = jnp.maximum(jnp.asarray(cfg.max_iters, jnp.int32) // k, 1)
-            c = cfg.replace(max_iters=it)
-        else:
-            c = _with_iters(cfg, ipt)
-        out = _serial(chain, c, T, starts, ri)
-    return out
+        c = _with_iters(cfg, ipt)
+    return _serial(chain, c, T, starts, ri, active)

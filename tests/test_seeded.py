@@ -126,3 +126,26 @@ def test_bad_seed_arguments(setup):
         jaxik.solve(chain, T, seeds="kdtree:2", bank="not a bank")
     with pytest.raises(ValueError, match="seed"):
         jaxik.solve(chain, T, seeds="parallel:2", seed=-1)
+
+
+def test_cascade_traced_and_host(setup):
+    chain, T = setup["chain"], setup["T"]
+    index = setup["index"]
+    strategy = "single,kdtree:2:parallel"
+    a = jaxik.solve(chain, T, config=CFG, seeds=strategy, bank=index)
+    b = ms.multistart_solve(chain, T, strategy, config=CFG, bank=index)
+    single = jaxik.solve(chain, T, config=CFG)
+    sa, st = np.asarray(a.success), np.asarray(a.stage)
+    np.testing.assert_array_equal(sa, b.success)
+    np.testing.assert_array_equal(st, b.stage)
+    # stage 0 is the single start: same answers; the rest went on to the kd-tree stage
+    s0 = np.asarray(single.success)
+    np.testing.assert_array_equal(st == 0, s0)
+    assert np.all(st[~s0 & sa] == 1) and np.all(st[~sa] == -1)
+    assert sa.mean() > s0.mean()
+    it = np.asarray(a.iterations)
+    np.testing.assert_array_equal(it[s0], np.asarray(single.iterations)[s0])
+    assert np.all(it[~s0] > np.asarray(single.iterations)[~s0])  # both stages' work counted
+    np.testing.assert_array_equal(np.asarray(a.n_trials), np.where(s0, 1, 3))
+    with pytest.raises(ValueError, match="cascade"):
+        ms.parse_strategy("single,,parallel:2")

@@ -109,7 +109,9 @@ def bank_index(chain, strategy, bank, cfg, seed):
     from ..multistart import parse_strategy
     from ..seeded import _as_index
 
-    if not parse_strategy(strategy)[0] == "kdtree":
+    name, kw = parse_strategy(strategy)
+    stages = kw["stages"] if name == "cascade" else [strategy]
+    if not any(parse_strategy(st)[0] == "kdtree" for st in stages):
         if bank is not None:
             raise ValueError(f"bank is only used by the kdtree strategy, got seeds={strategy!r}")
         return None
