@@ -11,6 +11,14 @@ and ``jnp.linalg.solve``.
 
     python benchmarks/bench_solve.py [--n 10000] [--robots pa10,pr2_right_arm]
 
+A second table (issue 5) runs multi-start strategies (``solve_batch(..., seeds=...)``) on
+PUMA, PA10, PR2 right arm and EXO (``--strategy-robots``), each at the thesis criterion
+(10 mm per coordinate / 1 degree per axis, limits respected) and at the strict tolerance, for
+the settings of ``--strategies`` (``CONFIG@SEEDS`` items separated by ``;``; default: jaxik's
+recommended settings, then the thesis's Test 10 setting with kd-tree and parallel trials).
+Every reported success is re-checked with jaxik's forward kinematics. ``--only strategies``
+or ``--only baseline`` runs one table.
+
 Compile and run time are reported separately (run time after ``block_until_ready``, best of
 ``--repeat`` runs).
 """
@@ -110,6 +118,83 @@ def timed(fn, *args, repeat=2):
     return out, max(first - best, 0.0), best
 
 
+def default_strategies():
+    thesis = "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60"
+    return [f"{jaxik.RECOMMENDED_CONFIG}@{jaxik.RECOMMENDED_SEEDS}",
+            f"{jaxik.RECOMMENDED_CONFIG}@single",
+            f"{thesis}@kdtree:10:parallel", f"{thesis}@parallel:8"]
+
+
+def recheck(chain, T, r, strict):
+    """Success of the returned q judged again from its forward kinematics."""
+    Tq = np.asarray(jaxik.fk(chain, np.asarray(r.q)))
+    T = np.asarray(T)
+    lim = np.asarray(chain.limited, bool)  # joints without limits (continuous) are free
+    q = np.asarray(r.q)
+    inr = np.all(~lim | ((q >= chain.lower - 1e-12) & (q <= chain.upper + 1e-12)), -1)
+    if strict:
+        dp = np.linalg.norm(Tq[:, :3, 3] - T[:, :3, 3], axis=-1)
+        c = (np.einsum("nij,nij->n", Tq[:, :3, :3], T[:, :3, :3]) - 1) / 2
+        ang = np.arccos(np.clip(c, -1, 1))
+        return (dp <= 1e-6) & (ang <= 1e-6) & inr
+    dp = np.abs(Tq[:, :3, 3] - T[:, :3, 3]).max(-1)
+    cosax = np.einsum("nij,nij->nj", Tq[:, :3, :3], T[:, :3, :3]).min(-1)
+    return (dp <= 0.01) & (cosax >= np.cos(np.radians(1.0)) - 1e-12) & inr
+
+
+def strategy_table(args):
+    items = [t.strip() for t in (args.strategies or "").split(";") if t.strip()] \
+        or default_strategies()
+    print(f"\nmulti-start strategies: N={args.n} targets per robot, float64; thesis = 10 mm "
+          f"per coordinate and 1 deg per axis, strict = 1e-6 m and 1e-6 rad (geodesic); "
+          f"solves/s from the second call (the first compiles; its extra time is 'compile s')")
+    hdr = (f"{'robot':<14} {'config':<36} {'seeds':<26} {'thesis %':>8} {'strict %':>8} "
+           f"{'thesis/s':>9} {'strict/s':>9} {'mean it':>7} {'compile s':>9}")
+    rows = []
+    print(hdr, flush=True)
+    print("-" * len(hdr), flush=True)
+    for name in args.strategy_robots.split(","):
+        chain = jaxik.load_robot(name)
+        T = np.asarray(jaxik.fk(chain, chain.random_q(args.n, seed=args.seed)))
+        for item in items:
+            cfg, _, seeds = item.partition("@")
+            seeds = seeds or None
+            res = {}
+            for crit in ("THESIS", "STRICT"):
+                key = f"{cfg}-{crit}"
+                t0 = time.perf_counter()
+                solve_batch(chain, T, config=key, seeds=seeds)
+                t1 = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                r = solve_batch(chain, T, config=key, seeds=seeds)
+                t = time.perf_counter() - t0
+                ok = np.asarray(r.success, bool).reshape(-1)
+                checked = recheck(chain, T, r, crit == "STRICT")
+                if np.any(ok & ~checked):
+                    raise AssertionError(f"{name} {item} {crit}: {int(np.sum(ok & ~checked))} "
+                                         f"reported successes fail the re-check")
+                res[crit] = (100 * ok.mean(), args.n / t, float(np.mean(r.iterations)),
+                             max(t1 - t, 0.0))
+            row = (name, cfg, seeds or "single", res["THESIS"][0], res["STRICT"][0],
+                   res["THESIS"][1], res["STRICT"][1], res["STRICT"][2],
+                   res["THESIS"][3] + res["STRICT"][3])
+            rows.append(row)
+            line = (f"{row[0]:<14} {row[1]:<36} {row[2]:<26} {row[3]:>8.2f} {row[4]:>8.2f} "
+                    f"{row[5]:>9,.0f} {row[6]:>9,.0f} {row[7]:>7.1f} {row[8]:>9.1f}")
+            print(line, flush=True)
+    if args.csv:
+        import csv
+
+        path = args.csv.replace(".csv", "") + "_strategies.csv"
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["robot", "config", "seeds", "thesis_pct", "strict_pct",
+                        "thesis_solves_per_s", "strict_solves_per_s", "strict_mean_iterations",
+                        "compile_s"])
+            w.writerows(rows)
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10000)
@@ -117,7 +202,14 @@ def main():
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--csv", default=None, help="also write the table as CSV")
+    ap.add_argument("--strategies", default=None,
+                    help="CONFIG@SEEDS items separated by ';' (default: recommended + thesis)")
+    ap.add_argument("--strategy-robots", default="puma,pa10,pr2_right_arm,exo")
+    ap.add_argument("--only", choices=("baseline", "strategies"), default=None)
     args = ap.parse_args()
+    if args.only == "strategies":
+        strategy_table(args)
+        return
     print(f"jaxik solve benchmark: N={args.n}, float64, strict 1e-6 m / 1e-6 rad, MNI 60")
     print(f"machine: {platform.machine()} {platform.processor() or ''} cpus={os.cpu_count()}, "
           f"python {platform.python_version()}, jax {jax.__version__}, "
@@ -160,6 +252,8 @@ def main():
             w.writerow(["robot", "solver", "success", "solves_per_s", "mean_iterations",
                         "compile_s", "run_s"])
             w.writerows(rows)
+    if args.only is None:
+        strategy_table(args)
 
 
 if __name__ == "__main__":
