@@ -90,8 +90,11 @@ STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise")
 #: is linear in the angle, so the iterations converge quadratically to any tolerance, where
 #: AxInPr(ijk) (the thesis's choice, quadratic in the angle) only halves the angle per step.
 RECOMMENDED_CONFIG = "DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI60"
-#: the multi-start strategy that goes with :data:`RECOMMENDED_CONFIG`.
-RECOMMENDED_SEEDS = "kdtree:10:parallel"
+#: the multi-start strategy that goes with :data:`RECOMMENDED_CONFIG`: a cascade. Each target
+#: first starts from the nearest configuration of the RND10000 seed bank (most converge in a
+#: few iterations from there); the few left unsolved get eight parallel starts (the thesis's
+#: q0 and seven random ones), and those still left the ten nearest bank entries at once.
+RECOMMENDED_SEEDS = "kdtree:1,parallel:8,kdtree:10:parallel"
 
 _FIELDS = ("q", "success", "reached", "in_range", "iterations", "pos_err", "rot_err",
            "residual_norm", "status")
