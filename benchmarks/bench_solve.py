@@ -134,8 +134,13 @@ def recheck(chain, T, r, strict):
     inr = np.all(~lim | ((q >= chain.lower - 1e-12) & (q <= chain.upper + 1e-12)), -1)
     if strict:
         dp = np.linalg.norm(Tq[:, :3, 3] - T[:, :3, 3], axis=-1)
-        c = (np.einsum("nij,nij->n", Tq[:, :3, :3], T[:, :3, :3]) - 1) / 2
-        ang = np.arccos(np.clip(c, -1, 1))
+        # angle of R_a R_t^T from atan2(|sin|, cos): accurate at 1e-6 rad, where arccos of
+        # the trace is not (its rounding there is ~1e-8 rad)
+        Rr = np.einsum("nij,nkj->nik", Tq[:, :3, :3], T[:, :3, :3])
+        c = (np.trace(Rr, axis1=1, axis2=2) - 1) / 2
+        v = np.stack([Rr[:, 2, 1] - Rr[:, 1, 2], Rr[:, 0, 2] - Rr[:, 2, 0],
+                      Rr[:, 1, 0] - Rr[:, 0, 1]], -1) / 2
+        ang = np.arctan2(np.linalg.norm(v, axis=-1), c)
         return (dp <= 1e-6) & (ang <= 1e-6) & inr
     dp = np.abs(Tq[:, :3, 3] - T[:, :3, 3]).max(-1)
     cosax = np.einsum("nij,nij->nj", Tq[:, :3, :3], T[:, :3, :3]).min(-1)
