@@ -420,7 +420,11 @@ def kdtree_trials(chain: Chain, T_target, k: int = 10, config=None, *, bank=None
     index = _as_index(chain, bank, cfg.ee, _nonneg_int(seed, "seed"))
     if k > index.tree.n_points:
         raise ValueError(f"k must be at most the bank size {index.tree.n_points}, got {k}")
-    starts = np.asarray(lookup(index, jnp.asarray(T), k)[0], T.dtype)
+    # queries padded to a power of two, so that a varying number of targets (the later
+    # stages of a cascade) reuses a few compiled query shapes
+    n = len(T)
+    Tp = np.concatenate([T, np.repeat(T[:1], _bucket(n) - n, axis=0)]) if n else T
+    starts = np.asarray(lookup(index, jnp.asarray(Tp), k)[0], T.dtype)[:n]
     out, tr, nt = _solve_starts(chain, cfg, T, starts, _round_iters(round_iters),
                                 bool(parallel), _check_iters(iters_per_trial))
     return _finish(out, tr, nt, lead, f"kdtree:{k}" + (":parallel" if parallel else ""))
