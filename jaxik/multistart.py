@@ -12,9 +12,10 @@ host
   ("spend no iterations on a target once one of its trials has succeeded", 6.5): the other
   lanes are marked done and take no further iterations;
 * compacts the remaining lanes into a smaller working set once at most a quarter of the lanes
-  are still running (power-of-two sizes, at least 8 lanes and never below ``MIN_LANES`` = 64
-  by compaction, so only a handful of shapes are ever compiled and every lane stays on vector
-  code, see :func:`jaxik.solvers.api.pad_size`).
+  are still running (sizes ``C / 4^j`` of the initial power-of-two size ``C``, never below
+  ``MIN_LANES`` = 64 by compaction: the shapes depend on the number of lanes only, not on
+  the data, so new targets of the same count compile nothing, and every lane stays on
+  vector code, see :func:`jaxik.solvers.api.pad_size`).
 
 Strategies (:func:`multistart_solve` with ``strategy=``):
 
@@ -76,7 +77,7 @@ from .kinematics import fk
 from .rotations import exp as so3_exp
 from .rotations import log as so3_log
 from .solvers.api import _final_core, _init_core, _run_core, prepare
-from .solvers.batch import _gather, _mark_done, _pow2_at_least
+from .solvers.batch import _gather, _mark_done, _pow2_at_least, ladder_size
 from .solvers.config import SolverConfig, make_config
 
 __all__ = ["MultiStartResult", "STRATEGIES", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS", "parse_strategy", "multistart_solve",
@@ -217,8 +218,8 @@ class _Lanes:
             self.active = False
             return
         n_run = int(running.sum())
-        newC = max(_bucket(n_run), MIN_LANES)
-        if newC <= C // 4:
+        newC = ladder_size(C, n_run, MIN_LANES)
+        if newC < C:
             self._harvest(live & done)
             keep = np.flatnonzero(running)
             gidx = np.concatenate([keep, np.full(newC - len(keep), keep[0])]).astype(np.int32)

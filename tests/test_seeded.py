@@ -149,3 +149,41 @@ def test_cascade_traced_and_host(setup):
     np.testing.assert_array_equal(np.asarray(a.n_trials), np.where(s0, 1, 3))
     with pytest.raises(ValueError, match="cascade"):
         ms.parse_strategy("single,,parallel:2")
+
+
+def test_solve_batch_seeds_chunks_and_progress(setup):
+    chain, T = setup["chain"], setup["T"]
+    calls = []
+    a = jaxik.solve_batch(chain, T, config=CFG, seeds="parallel:3", chunk_size=20,
+                          progress=calls.append)
+    b = ms.multistart_solve(chain, T, "parallel:3", config=CFG)
+    assert [c["done"] for c in calls] == [20, 40, 48]
+    assert calls[-1]["solved"] == int(np.sum(a.success))
+    # per-target answers do not depend on the chunking (shared random starts)
+    assert np.mean(a.success == b.success) >= 0.95
+    same = (a.trial == b.trial) & a.success
+    np.testing.assert_allclose(a.q[same], b.q[same], atol=1e-8)
+    with pytest.raises(ValueError, match="chunk_size"):
+        jaxik.solve_batch(chain, T, seeds="parallel:3", chunk_size=0)
+
+
+def test_thesis_token_sets_thesis_tolerances():
+    from jaxik.solvers import parse_config
+
+    c = parse_config("DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI60-STRICT-THESIS")
+    assert c.criterion == "thesis"
+    assert float(c.pos_tol) == 0.01 and abs(float(c.rot_tol) - np.radians(1.0)) < 1e-15
+
+
+def test_compaction_ladder_is_data_independent():
+    from jaxik.solvers.batch import ladder_size
+
+    # C / 4^j, never below the floor, always holding the running lanes
+    assert ladder_size(4096, 5, 64) == 64
+    assert ladder_size(4096, 300, 64) == 1024
+    assert ladder_size(4096, 1025, 64) == 4096
+    assert ladder_size(4096, 1024, 64) == 1024
+    assert ladder_size(8192, 100, 64) == 128
+    for n in range(0, 5000, 37):
+        s = ladder_size(4096, n, 64)
+        assert s >= n and s >= 64 and s in (4096, 1024, 256, 64)

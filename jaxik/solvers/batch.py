@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
-from .api import _final_core, _init_core, _run_core, prepare
+from .api import _final_core, _init_core, _run_core, check_targets, prepare
 from .driver import IKResult
 
 __all__ = ["solve_batch"]
@@ -35,6 +35,16 @@ def _pow2_at_least(n: int) -> int:
     while p < n:
         p *= 2
     return p
+
+
+def ladder_size(C: int, n_running: int, floor: int) -> int:
+    """Size of a compacted working set: ``C`` divided by 4 as often as the running lanes and
+    ``floor`` allow. The sizes are ``C / 4^j`` whatever the data, so new targets of the same
+    count reuse the compiled shapes of an earlier call."""
+    newC = C
+    while newC // 4 >= max(n_running, floor, 1):
+        newC //= 4
+    return newC
 
 
 @jax.jit
@@ -66,7 +76,8 @@ def _random_q(chain: Chain, seed: int, idx: np.ndarray, attempt: np.ndarray) -> 
 
 
 def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int = 4096,
-                round_iters: int = 10, min_chunk: int = 64, restarts: int = 0, seed: int = 0,
+                round_iters: int | None = None, min_chunk: int = 64, restarts: int = 0,
+                seed: int = 0,
                 progress=False, seeds: str | None = None, **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with a shape-stable compiled core.
 
@@ -80,17 +91,21 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int
 
     ``seeds``: a multi-start strategy of :func:`jaxik.multistart.multistart_solve`
     (``"serial:K"``, ``"kdtree:K"``, ``"kdtree:K:parallel"``, ``"parallel:K"``,
-    ``"race:KEY1|KEY2"``, ``"stepwise:D"``); the result then also reports the winning
-    ``trial`` of each target (a :class:`jaxik.multistart.MultiStartResult`).
+    ``"race:KEY1|KEY2"``, ``"stepwise:D"``, cascades ``"A,B"``); the result then also reports
+    the winning ``trial`` and ``stage`` of each target (a
+    :class:`jaxik.multistart.MultiStartResult`). The targets are then solved in chunks of
+    ``chunk_size`` targets (each with its K trials), so memory stays bounded; ``round_iters``
+    defaults to 10 iterations per round without ``seeds`` and to 5 with them.
     """
     if seeds is not None:
         if int(restarts):
             raise ValueError("restarts and seeds cannot be combined: the seeds strategy "
                              "decides the starting points")
-        from ..multistart import multistart_solve
-
-        return multistart_solve(chain, T_target, strategy=seeds, q0=q0, config=config,
-                                seed=seed, **overrides)
+        return _seeded_batch(chain, T_target, q0, config, seeds, chunk_size,
+                             5 if round_iters is None else round_iters, seed, progress,
+                             overrides)
+    if round_iters is None:
+        round_iters = 10
     T, q0, cfg, lead = prepare(chain, T_target, q0, config, overrides)
     if isinstance(T, jax.core.Tracer):
         raise ValueError("solve_batch schedules work on the host and cannot run under jit; "
@@ -196,7 +211,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int
         # tail: compact the remaining lanes into a smaller working set
         n_active = int(active.sum())
         if next_i >= N and C > min_chunk and n_active <= C // 4:
-            newC = max(_pow2_at_least(n_active), min_chunk)
+            newC = ladder_size(C, n_active, min_chunk)
             keep = np.flatnonzero(active)
             pad = np.full(newC - len(keep), keep[0] if len(keep) else 0)
             gidx = np.concatenate([keep, pad]).astype(np.int32)
@@ -210,6 +225,60 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, chunk_size: int
     if progress and not callable(progress):
         print(file=sys.stderr)
     return _shape(out, lead)
+
+
+def _seeded_batch(chain, T_target, q0, config, seeds, chunk_size, round_iters, seed, progress,
+                  overrides):
+    """``solve_batch(seeds=...)``: the multi-start strategy over chunks of the targets."""
+    from ..multistart import MultiStartResult, multistart_solve, parse_strategy
+
+    parse_strategy(seeds)
+    if isinstance(chunk_size, bool) or int(chunk_size) < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    T = check_targets(T_target)
+    lead = T.shape[:-2]
+    N = int(np.prod(lead)) if lead else 1
+    T = np.asarray(T).reshape((N, 4, 4))
+    q = None
+    if q0 is not None:
+        q = np.asarray(q0)
+        if q.ndim == 0 or q.shape[-1] != chain.dof:
+            raise ValueError(f"q0 must have shape (dof,) or (..., dof) with dof={chain.dof}, "
+                             f"got shape {tuple(q.shape)}")
+        try:
+            q = np.broadcast_to(q, lead + (chain.dof,)).reshape((N, chain.dof))
+        except ValueError:
+            raise ValueError(f"q0 of shape {tuple(np.shape(q0))} does not broadcast to the "
+                             f"targets' leading shape {lead} + ({chain.dof},)") from None
+    step = max(int(chunk_size), 1)
+    parts = []
+    t0 = time.perf_counter()
+    done = solved = 0
+    for a in range(0, max(N, 1), step):
+        b = min(a + step, N)
+        parts.append(multistart_solve(chain, T[a:b], strategy=seeds,
+                                      q0=None if q is None else q[a:b], config=config,
+                                      seed=seed, round_iters=round_iters, **overrides))
+        done, solved = b, solved + int(np.sum(parts[-1].success))
+        if progress:
+            info = dict(done=done, total=N, solved=solved,
+                        elapsed=time.perf_counter() - t0)
+            if callable(progress):
+                progress(info)
+            else:
+                print(f"\rsolve_batch: {done}/{N} done, {solved} solved, "
+                      f"{done / max(info['elapsed'], 1e-9):,.0f} targets/s   ", end="",
+                      file=sys.stderr)
+    if progress and not callable(progress):
+        print(file=sys.stderr)
+    first = parts[0]
+    fields = {}
+    for k in MultiStartResult._fields:
+        if k == "strategy":
+            continue
+        v = np.concatenate([np.asarray(getattr(p, k)) for p in parts])  # chunks: (n, ...)
+        fields[k] = v.reshape(lead + v.shape[1:])
+    return MultiStartResult(**fields, strategy=first.strategy)
 
 
 def _shape(out, lead):

@@ -377,7 +377,7 @@ def parse_config(key: str | None = None, **overrides) -> SolverConfig:
                 kw.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
                 continue
             if t == "THESIS":
-                kw["criterion"] = "thesis"
+                kw.update(criterion="thesis", pos_tol=0.01, rot_tol=math.radians(1.0))
                 continue
             mm = re.fullmatch(r"(?i)MNI(\d+)", tok)
             if mm:
