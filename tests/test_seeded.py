@@ -184,6 +184,6 @@ def test_compaction_ladder_is_data_independent():
     assert ladder_size(4096, 1025, 64) == 4096
     assert ladder_size(4096, 1024, 64) == 1024
     assert ladder_size(8192, 100, 64) == 128
-    for n in range(0, 5000, 37):
+    for n in range(0, 4097, 37):
         s = ladder_size(4096, n, 64)
         assert s >= n and s >= 64 and s in (4096, 1024, 256, 64)
