@@ -229,6 +229,24 @@ class _Lanes:
             self.state = _mark_done(jnp.asarray(self.slot < 0), self.state)
 
 
+#: largest working set: more lanes are split into blocks of this size, so that a few shapes
+#: (BLOCK_LANES / 4^j and the small sizes of small batches) are compiled whatever the batch
+BLOCK_LANES = 2048
+
+
+def _blocks(chain, cfg, T, q0, group, trial, dtype):
+    """Working sets of at most :data:`BLOCK_LANES` lanes for the given lanes, in order."""
+    L = len(group)
+    return [_Lanes(chain, cfg, T[a:a + BLOCK_LANES], q0[a:a + BLOCK_LANES],
+                   group[a:a + BLOCK_LANES], trial[a:a + BLOCK_LANES], dtype)
+            for a in range(0, max(L, 1), BLOCK_LANES)]
+
+
+def _outs(sets):
+    """Per-lane results of working sets, concatenated in lane order."""
+    return {k: np.concatenate([s.out[k] for s in sets]) for k in _FIELDS}
+
+
 def _run_lane_sets(chain, sets, n_groups, round_iters, stop_groups=True):
     """Run working sets round by round; a target (group) solved in any set stops all of its
     lanes in every set. Returns the sets with ``out`` filled (per-lane numpy results)."""
@@ -315,10 +333,10 @@ def _solve_starts(chain, cfg, T, starts, round_iters, parallel, iters_per_trial)
         c = _with_iters(cfg, it)
         group = np.repeat(np.arange(N), K)
         trial = np.tile(np.arange(K), N)
-        s = _Lanes(chain, c, np.repeat(T, K, axis=0), starts.reshape(N * K, -1), group, trial,
-                   dtype)
-        _run_lane_sets(chain, [s], N, round_iters)
-        return _pick([s], N, cfg)
+        sets = _blocks(chain, c, np.repeat(T, K, axis=0), starts.reshape(N * K, -1), group,
+                       trial, dtype)
+        _run_lane_sets(chain, sets, N, round_iters)
+        return _pick(sets, N, cfg)
     it = max(1, _mni(cfg) // K) if iters_per_trial is None else iters_per_trial
     c = _with_iters(cfg, it)
     sets = []
@@ -326,10 +344,10 @@ def _solve_starts(chain, cfg, T, starts, round_iters, parallel, iters_per_trial)
     for k in range(K):
         if len(todo) == 0:
             break
-        s = _Lanes(chain, c, T[todo], starts[todo, k], todo, np.full(len(todo), k), dtype)
-        _run_lane_sets(chain, [s], N, round_iters, stop_groups=False)
-        sets.append(s)
-        todo = todo[~s.out["success"].astype(bool)]
+        b = _blocks(chain, c, T[todo], starts[todo, k], todo, np.full(len(todo), k), dtype)
+        _run_lane_sets(chain, b, N, round_iters, stop_groups=False)
+        sets.extend(b)
+        todo = todo[~_outs(b)["success"].astype(bool)]
     return _pick(sets, N, cfg)
 
 
@@ -472,7 +490,7 @@ def race(chain: Chain, T_target, configs, q0=None, config=None, *, round_iters: 
     sets = []
     for i, c in enumerate(cfgs):
         _, _, ci, _ = prepare(chain, T[:1], q[:1], c, {})
-        sets.append(_Lanes(chain, ci, T, q, np.arange(N), np.full(N, i), T.dtype))
+        sets.extend(_blocks(chain, ci, T, q, np.arange(N), np.full(N, i), T.dtype))
     _run_lane_sets(chain, sets, N, _round_iters(round_iters))
     out, tr, nt = _pick(sets, N, cfg)
     return _finish(out, tr, nt, lead, "race:" + "|".join(c.name for c in cfgs))
@@ -500,9 +518,9 @@ def midpose(T_a, T_b):
 
 
 def _stepwise_rec(chain, cfg, T, qs, depth, ri):
-    s = _Lanes(chain, cfg, T, qs, np.arange(len(T)), np.zeros(len(T)), T.dtype)
-    _run_lane_sets(chain, [s], len(T), ri, stop_groups=False)
-    r = {k: v.copy() for k, v in s.out.items()}
+    b = _blocks(chain, cfg, T, qs, np.arange(len(T)), np.zeros(len(T)), T.dtype)
+    _run_lane_sets(chain, b, len(T), ri, stop_groups=False)
+    r = _outs(b)
     r["iterations"] = r["iterations"].astype(np.int64)
     succ = r["success"].astype(bool)
     wp = np.where(succ, 0, -1).astype(np.int64)
