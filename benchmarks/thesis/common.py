@@ -1,0 +1,424 @@
+"""Shared machinery of the thesis experiments (thesis chapter 6, section 6.2).
+
+* :class:`Context`: the options of one ``run.py`` invocation (quick or full sizes, output
+  directory, progress log);
+* :func:`targets`: the RNDn target poses of a robot (end-effector poses of ``n`` uniform random
+  in-limit configurations, one fixed seed for every test, 6.1.8);
+* :func:`run_config` / :func:`run_multistart`: one configuration over a target set, timed after
+  the compile (:func:`timed`), summarised in the thesis's columns (:func:`summarize`);
+* :func:`write_table`: CSV + markdown under ``out/``; :func:`plt` and :func:`save_figure`:
+  optional matplotlib figures.
+
+Timing in a batched engine
+--------------------------
+The thesis times each target on its own (per-iteration time, total time per target). jaxik
+solves the whole target set in one batch, so the wall time of the batch is what is measured:
+
+* ``wall_s``: wall time of the batch, measured on a call that compiled nothing (the call is
+  repeated until no XLA compilation happens inside it, see :func:`timed`); ``first_call_s`` is
+  the first call, compile included;
+* ``amortised_ms_per_target`` = ``wall_s / N``;
+* ``avg_iter_time_ms`` = ``wall_s / (total iterations of all targets)``: the amortised cost of one
+  lane-iteration in the batch (the thesis's "Average Iteration Time" is the sequential cost of
+  one iteration of one target);
+* ``time_mean_ms`` / ``time_median_ms`` / ``time_mse``: per-target *estimates*
+  ``iterations_i * avg_iter_time_ms`` (so ``time_mean_ms == amortised_ms_per_target``); the
+  batch does not give a per-target clock.
+
+``it_sd`` is the sample standard deviation of the iteration counts and ``it_mse`` / ``time_mse``
+the standard error of the mean (``sd / sqrt(N)``), which is what the thesis's tables call "MSE"
+(e.g. Table 6.10: mean 34.7 iterations, "MSE" 0.69 over 1000 targets).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import os
+import pathlib
+import platform
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+
+import jax.monitoring
+import numpy as np
+import pandas as pd
+
+import jaxik
+from jaxik.solvers import parse_config, solve_batch
+
+HERE = pathlib.Path(__file__).resolve().parent
+DEFAULT_OUT = HERE / "out"
+
+#: thesis manipulator names (6.1.4) -> jaxik robot names
+ROBOTS = {"PUMA": "puma", "PA10": "pa10", "PR2ARM": "pr2_right_arm", "EXO": "exo"}
+ALL_ROBOTS = tuple(ROBOTS)
+#: seed of every RNDn target set: RND100 and RND200 are the first 100 / 200 targets of RND1000
+#: (``Chain.random_q`` draws row by row)
+TARGET_SEED = 6
+#: the thesis's precision of Tests 2-10 (6.1.10): 10 mm per coordinate, 1 degree per axis
+THESIS_TOL = dict(pos_tol=0.01, rot_tol=math.radians(1.0))
+
+#: columns of every result table, in order (the published tables' names where they apply)
+COLUMNS = ["test", "key", "thesis_key", "robot", "setting", "n_targets", "success_pct",
+           "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min", "it_max", "it_mean",
+           "it_median", "it_sd", "it_mse", "time_mean_ms", "time_median_ms", "time_mse",
+           "amortised_ms_per_target", "wall_s", "first_call_s"]
+
+
+# ---------------------------------------------------------------------- compile detection
+class _CompileCounter:
+    """Counts XLA backend compilations (``jax.monitoring`` events), so a timed call can tell
+    whether it compiled anything."""
+
+    def __init__(self):
+        self.n = 0
+        jax.monitoring.register_event_duration_secs_listener(self._on_event)
+
+    def _on_event(self, name, duration, **kwargs):
+        if name.endswith("backend_compile_duration"):
+            self.n += 1
+
+
+COMPILES = _CompileCounter()
+
+
+def timed(fn: Callable[[], Any], max_calls: int = 4):
+    """Call ``fn`` until a call compiles nothing; return ``(result, wall_s, first_call_s,
+    warm)`` where ``wall_s`` is the time of the last call and ``warm`` says whether it
+    compiled nothing (False only when ``max_calls`` calls all compiled)."""
+    first = None
+    for _ in range(max_calls):
+        n0 = COMPILES.n
+        t0 = time.perf_counter()
+        res = fn()
+        jax.block_until_ready(jax.tree_util.tree_leaves(res))
+        wall = time.perf_counter() - t0
+        if first is None:
+            first = wall
+        if COMPILES.n == n0:
+            return res, wall, first, True
+    return res, wall, first, False
+
+
+# ---------------------------------------------------------------------- context
+@dataclasses.dataclass
+class Context:
+    """Options of one run: ``quick`` (reduced sizes), ``out`` (directory), ``figures``."""
+
+    out: pathlib.Path = DEFAULT_OUT
+    quick: bool = False
+    figures: bool = True
+    t_start: float = dataclasses.field(default_factory=time.perf_counter)
+
+    def log(self, msg: str) -> None:
+        el = time.perf_counter() - self.t_start
+        print(f"[{el:7.1f}s] {msg}", file=sys.stderr, flush=True)
+
+    def pick(self, full, quick):
+        """``quick`` in a quick run, ``full`` otherwise."""
+        return quick if self.quick else full
+
+
+# ---------------------------------------------------------------------- robots and targets
+_CHAINS: dict = {}
+_TARGETS: dict = {}
+
+
+def chain(robot: str):
+    """The jaxik chain of a thesis manipulator name (``"PUMA"``, ``"PA10"``, ``"PR2ARM"``,
+    ``"EXO"``)."""
+    if robot not in _CHAINS:
+        _CHAINS[robot] = jaxik.load_robot(ROBOTS[robot])
+    return _CHAINS[robot]
+
+
+def targets(robot: str, n: int, seed: int = TARGET_SEED) -> np.ndarray:
+    """RNDn (6.1.8): end-effector poses ``(n, 4, 4)`` of ``n`` uniform random in-limit
+    configurations of ``robot``, drawn with ``seed`` (float64)."""
+    key = (robot, int(n), int(seed))
+    if key not in _TARGETS:
+        ch = chain(robot)
+        q = ch.random_q((int(n),), seed=seed)
+        T = np.asarray(jaxik.ee_poses(ch, jax.numpy.asarray(q, jax.numpy.float64)))
+        _TARGETS[key] = np.ascontiguousarray(T[:, 0])
+    return _TARGETS[key]
+
+
+# ---------------------------------------------------------------------- statistics
+def summarize(res, wall: float, first: float) -> dict:
+    """The thesis's columns (module docstring) of one IK result over N targets."""
+    success = np.asarray(res.success, bool)
+    reached = np.asarray(res.reached, bool)
+    in_range = np.asarray(res.in_range, bool)
+    it = np.asarray(res.iterations, np.float64)
+    n = len(it)
+    total = float(it.sum())
+    per_it = wall / total if total > 0 else float("nan")
+    t_ms = it * per_it * 1e3
+    sd = float(it.std(ddof=1)) if n > 1 else float("nan")
+    tsd = float(t_ms.std(ddof=1)) if n > 1 else float("nan")
+    return dict(
+        n_targets=n,
+        success_pct=100.0 * success.mean(),
+        in_range_pct=100.0 * (reached & in_range).mean(),
+        reached_pct=100.0 * reached.mean(),
+        avg_iter_time_ms=per_it * 1e3,
+        it_min=int(it.min()), it_max=int(it.max()), it_mean=float(it.mean()),
+        it_median=float(np.median(it)), it_sd=sd, it_mse=sd / math.sqrt(n),
+        time_mean_ms=float(t_ms.mean()), time_median_ms=float(np.median(t_ms)),
+        time_mse=tsd / math.sqrt(n),
+        amortised_ms_per_target=wall / n * 1e3, wall_s=wall, first_call_s=first,
+    )
+
+
+def row(test: int, key: str, robot: str, setting: str, stats: dict,
+        thesis_key: str | None = None, **extra) -> dict:
+    """One table row: identification columns + :func:`summarize` stats + extras."""
+    r = dict(test=test, key=key, thesis_key=key if thesis_key is None else thesis_key,
+             robot=robot, setting=setting)
+    r.update(stats)
+    r.update(extra)
+    return r
+
+
+#: working-set schedule of :func:`solve_batch`: every target of a set on the device at once
+#: (RND1000 -> 1024 lanes, RND200 -> 256, RND100 -> 128). Each distinct working-set size is one
+#: more XLA compile of the solver (several seconds on a small CPU), so the tail of a run is
+#: compacted (to no fewer than :data:`COMPACT_TO` lanes) only when the MNI is above
+#: :data:`COMPACT_ABOVE_MNI`: up to MNI 100 the lanes of finished targets idle until the batch
+#: ends (cheap), beyond it the few slow targets would otherwise hold the whole batch.
+CHUNK = 1024
+COMPACT_TO = 256
+COMPACT_ABOVE_MNI = 100
+
+
+def schedule(config: str, **overrides) -> dict:
+    """The :func:`solve_batch` schedule keywords for ``config`` (see :data:`CHUNK`)."""
+    mni = int(overrides.get("max_iters", parse_config(config).max_iters))
+    return dict(chunk_size=CHUNK, min_chunk=COMPACT_TO if mni > COMPACT_ABOVE_MNI else CHUNK)
+
+
+def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
+    """Solve RNDn of ``robot`` with ``config`` (a thesis key) from the thesis start
+    ``q0 = q_l + 0.3 (q_h - q_l)`` (6.1.11, the solver default) with :func:`solve_batch`
+    (working sets: :func:`schedule`); returns ``(IKResult, stats)``."""
+    T = targets(robot, n)
+    ch = chain(robot)
+    kw = {**schedule(config, **overrides), **overrides}
+    res, wall, first, _ = timed(lambda: solve_batch(ch, T, config=config, **kw))
+    return res, summarize(res, wall, first)
+
+
+def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str, **kw):
+    """Solve RNDn of ``robot`` with :func:`jaxik.multistart_solve` (``strategy`` such as
+    ``"serial:3"`` or ``"kdtree:10"``); returns ``(MultiStartResult, stats)``."""
+    T = targets(robot, n)
+    ch = chain(robot)
+    res, wall, first, _ = timed(
+        lambda: jaxik.multistart_solve(ch, T, strategy=strategy, config=config, **kw))
+    return res, summarize(res, wall, first)
+
+
+def rss_mb(field: str = "VmRSS") -> float:
+    """Resident memory of this process in MB (``VmHWM``: the peak), NaN where /proc has none."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+#: compiled solvers are kept by jax for reuse across tests (Tests 2-5 and 7-10 share
+#: configurations); at ~50 MB per compiled configuration a full run would hold several GB,
+#: so the caches are dropped whenever the process grows beyond this
+RSS_LIMIT_MB = 2500.0
+
+
+def release_memory(ctx: Context, force: bool = False) -> None:
+    """Drop jax's compiled-code caches when the process holds more than
+    :data:`RSS_LIMIT_MB` (or ``force``)."""
+    rss = rss_mb()
+    if force or rss > RSS_LIMIT_MB:
+        import ctypes
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
+        try:  # glibc keeps freed memory in its arenas unless asked to give it back
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
+        except (OSError, AttributeError):
+            pass
+        ctx.log(f"dropped jax caches at {rss:.0f} MB resident -> {rss_mb():.0f} MB")
+
+
+# ---------------------------------------------------------------------- machine / output
+def machine_info() -> dict:
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = (float("nan"),) * 3
+    dev = jax.devices()[0]
+    return dict(
+        date=datetime.datetime.now().isoformat(timespec="seconds"),
+        platform=platform.platform(), processor=platform.processor() or platform.machine(),
+        cpu_count=os.cpu_count(), load_avg=[round(x, 2) for x in load],
+        python=platform.python_version(), jax=jax.__version__, numpy=np.__version__,
+        pandas=pd.__version__, jaxik=jaxik.__version__,
+        device=f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+        x64=bool(jax.config.jax_enable_x64), peak_rss_mb=round(rss_mb("VmHWM")),
+    )
+
+
+def _fmt_cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if not math.isfinite(v):
+            return ""
+        if abs(v - round(v)) < 1e-9 and abs(v) < 1e9:
+            return f"{int(round(v))}"
+        a = abs(v)
+        return f"{v:.4f}" if a < 1 else f"{v:.3f}" if a < 100 else f"{v:.1f}"
+    return str(v)
+
+
+def markdown_table(df: pd.DataFrame, columns=None) -> str:
+    """A GitHub markdown table of ``df`` (no external dependency)."""
+    cols = list(df.columns if columns is None else [c for c in columns if c in df.columns])
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for _, r in df.iterrows():
+        cells = [_fmt_cell(r[c]).replace("|", "\\|") for c in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+TIMING_NOTE = (
+    "Timing: the whole target set is solved as one batch (jaxik.solve_batch / "
+    "multistart_solve), timed on a call that compiled nothing. `amortised_ms_per_target` = "
+    "batch wall time / N; `avg_iter_time_ms` = batch wall time / total iterations (amortised "
+    "cost of one lane-iteration, not the sequential per-iteration time of the thesis); "
+    "`time_mean_ms`, `time_median_ms`, `time_mse` are per-target estimates iterations_i x "
+    "avg_iter_time_ms. `it_mse` / `time_mse` are standard errors of the mean (sd / sqrt(N)), "
+    "the thesis's \"MSE\". `in_range_pct`: pose reached with every limited joint in range; "
+    "`reached_pct`: pose reached (joint limits ignored); `success_pct`: the test's success "
+    "definition. Working sets: all N targets at once; the tail is compacted to 256 lanes "
+    "only for MNI > 100 (see common.schedule), so up to MNI 100 a batch lasts as long as its "
+    "slowest target.")
+
+
+def write_table(ctx: Context, module, df: pd.DataFrame, elapsed: float) -> pathlib.Path:
+    """Write ``testNN.csv``, ``testNN.md`` and ``testNN.json`` (settings, machine, run time)
+    under ``ctx.out``; returns the CSV path."""
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    nn = f"test{module.TEST:02d}"
+    cols = [c for c in COLUMNS if c in df.columns] + [c for c in df.columns if c not in COLUMNS]
+    df = df[cols]
+    csv = ctx.out / f"{nn}.csv"
+    df.to_csv(csv, index=False)
+    info = dict(test=module.TEST, title=module.TITLE, thesis=module.THESIS_TABLES,
+                quick=ctx.quick, elapsed_s=round(elapsed, 2), settings=module.settings(ctx),
+                machine=machine_info())
+    (ctx.out / f"{nn}.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
+    show = [c for c in cols if c not in ("test", "thesis_key", "first_call_s")]
+    md = [f"# Test {module.TEST}: {module.TITLE}", "",
+          f"Mirrors thesis {module.THESIS_TABLES}. "
+          f"{'QUICK run (reduced sizes). ' if ctx.quick else ''}"
+          f"Run time of this test: {elapsed:.1f} s.", "",
+          "Settings: " + "; ".join(f"{k}: {v}" for k, v in module.settings(ctx).items()), "",
+          TIMING_NOTE, "",
+          "Machine: " + ", ".join(f"{k}={v}" for k, v in info["machine"].items()), "",
+          markdown_table(df, show)]
+    (ctx.out / f"{nn}.md").write_text("\n".join(md))
+    return csv
+
+
+# ---------------------------------------------------------------------- figures
+def plt():
+    """``matplotlib.pyplot`` with the Agg backend, or None when matplotlib (the optional
+    ``plot`` extra) is not installed."""
+    try:
+        import matplotlib
+    except ImportError:
+        return None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as pyplot
+
+    return pyplot
+
+
+def save_figure(ctx: Context, fig, name: str) -> pathlib.Path:
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    path = ctx.out / name
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    fig.clf()
+    import matplotlib.pyplot as pyplot
+
+    pyplot.close(fig)
+    return path
+
+
+def curves(ctx: Context, df: pd.DataFrame, x: str, panels, name: str, title: str,
+           group: str = "robot", logx: bool = False, xlabel: str | None = None,
+           linestyles=None):
+    """Line figure: one panel per ``(column, label)`` of ``panels``, one line per ``group``
+    value, ``x`` on the horizontal axis (``logx``: symmetric log, so 0 can be shown)."""
+    pyplot = plt()
+    if pyplot is None:
+        return None
+    fig, axes = pyplot.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    for ax, (col, label) in zip(axes[0], panels):
+        cols = [col] if isinstance(col, str) else list(col)
+        for gi, (g, sub) in enumerate(df.groupby(group, sort=False)):
+            sub = sub.sort_values(x)
+            for ci, c in enumerate(cols):
+                ls = (linestyles or ["-", "--", ":"])[ci % 3]
+                lab = str(g) if len(cols) == 1 else f"{g} {c}"
+                ax.plot(sub[x], sub[c], ls, marker="o", ms=3, color=f"C{gi}", label=lab)
+        if logx:
+            xs = np.asarray(df[x], float)
+            pos = xs[xs > 0]
+            ax.set_xscale("symlog", linthresh=float(pos.min()) if len(pos) else 1.0)
+        ax.set_xlabel(xlabel or x)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(ctx, fig, name)
+
+
+def bars(ctx: Context, df: pd.DataFrame, category: str, panels, name: str, title: str,
+         group: str = "robot"):
+    """Grouped bar figure: one panel per ``(column, label)``, bars of ``category`` per
+    ``group`` value."""
+    pyplot = plt()
+    if pyplot is None:
+        return None
+    cats = list(dict.fromkeys(df[category]))
+    groups = list(dict.fromkeys(df[group]))
+    fig, axes = pyplot.subplots(len(panels), 1, figsize=(max(6.0, 0.55 * len(cats) *
+                                                            len(groups) ** 0.5 + 3), 3.2 *
+                                                        len(panels)), squeeze=False)
+    w = 0.8 / max(len(groups), 1)
+    for ax, (col, label) in zip(axes[:, 0], panels):
+        for gi, g in enumerate(groups):
+            sub = df[df[group] == g].set_index(category)
+            ys = [float(sub[col].get(c, np.nan)) for c in cats]
+            ax.bar(np.arange(len(cats)) + (gi - (len(groups) - 1) / 2) * w, ys, w,
+                   label=str(g), color=f"C{gi}")
+        ax.set_xticks(np.arange(len(cats)))
+        ax.set_xticklabels(cats, rotation=30, ha="right", fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(ctx, fig, name)

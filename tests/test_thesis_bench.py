@@ -1,0 +1,101 @@
+"""The thesis experiments of benchmarks/thesis (run.py, make_results.py) on their quick sizes.
+
+One subprocess runs ``run.py --quick --test 1`` (PA10, JT and JPI, GPM*, AxInPr(ijk), MNI1000,
+100 mm / 10 deg, 64 targets: two compiled solvers, ~30 s on a 2-core CPU); the tests then check
+the CSV's columns and numbers, and that make_results.py joins it with a published table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BENCH = ROOT / "benchmarks" / "thesis"
+
+EXPECTED = ["test", "key", "thesis_key", "robot", "setting", "n_targets", "success_pct",
+            "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min", "it_max", "it_mean",
+            "it_median", "it_sd", "it_mse", "time_mean_ms", "time_median_ms", "time_mse",
+            "amortised_ms_per_target", "wall_s", "first_call_s"]
+
+
+@pytest.fixture(scope="module")
+def quick_test1(tmp_path_factory):
+    out = tmp_path_factory.mktemp("thesis_out")
+    cache = tmp_path_factory.mktemp("jaxik_cache")
+    env = dict(__import__("os").environ, JAXIK_CACHE=str(cache))
+    proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--test", "1",
+                           "--out", str(out), "--no-figures"], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+def test_quick_run_writes_tables(quick_test1):
+    out, proc = quick_test1
+    for name in ("test01.csv", "test01.md", "test01.json", "run_info_quick.json"):
+        assert (out / name).is_file(), name
+    df = pd.read_csv(out / "test01.csv")
+    assert list(df.columns) == EXPECTED
+    assert list(df.key) == ["PA10-JT", "PA10-JPI"]
+    assert (df.test == 1).all() and (df.n_targets == 64).all()
+    # progress lines on stderr
+    assert "test 1: PA10 JPI-GPM*-AxInPr(ijk)-MNI1000" in proc.stderr
+    meta = json.loads((out / "test01.json").read_text())
+    assert meta["quick"] is True and meta["test"] == 1
+    md = (out / "test01.md").read_text()
+    assert "| PA10-JPI |" in md and "amortised" in md
+
+
+def test_quick_numbers_are_sane(quick_test1):
+    out, _ = quick_test1
+    df = pd.read_csv(out / "test01.csv").set_index("key")
+    for col in ("success_pct", "in_range_pct", "reached_pct"):
+        assert df[col].between(0, 100).all(), col
+    # GPM*: success is "pose reached", joint limits not required
+    assert (df.success_pct == df.reached_pct).all()
+    assert (df.in_range_pct <= df.reached_pct).all()
+    assert (df.it_min >= 1).all() and (df.it_max <= 1000).all()
+    assert ((df.it_min <= df.it_median) & (df.it_median <= df.it_max)).all()
+    assert ((df.it_min <= df.it_mean) & (df.it_mean <= df.it_max)).all()
+    assert (df.wall_s > 0).all() and (df.first_call_s >= df.wall_s * 0.5).all()
+    # the per-target time estimates add up to the batch wall time
+    n = df.n_targets
+    assert ((df.time_mean_ms - df.amortised_ms_per_target).abs()
+            <= 1e-9 * df.amortised_ms_per_target.abs() + 1e-12).all()
+    assert ((df.time_mean_ms * n / 1e3 - df.wall_s).abs() <= 1e-9 + 1e-9 * df.wall_s).all()
+    assert (abs(df.it_mse - df.it_sd / n.map(math.sqrt)) < 1e-9).all()
+    # measured on the quick set (64 targets of seed 6): JPI solves all of them within
+    # ~130 iterations at 100 mm / 10 deg, JT needs several times as many iterations
+    jpi, jt = df.loc["PA10-JPI"], df.loc["PA10-JT"]
+    assert jpi.success_pct >= 95.0
+    assert jt.it_mean > 3 * jpi.it_mean
+    assert jt.it_median > 3 * jpi.it_median
+    assert jt.success_pct <= jpi.success_pct
+
+
+def test_make_results_joins_published(quick_test1, tmp_path):
+    out, _ = quick_test1
+    pub = tmp_path / "published"
+    pub.mkdir()
+    pd.DataFrame(dict(test=[1, 1], key=["PA10-JT", "PA10-JPI"], robot=["pa10", "pa10"],
+                      setting=["JT", "JPI"], success_pct=[49.0, 100.0],
+                      it_mean=[832.3, 99.45])).to_csv(pub / "test01.csv", index=False)
+    (tmp_path / "commentary.md").write_text("# c\n\n## Test 1\n\nJT is slow.\n\n## Test 2\n\nx\n")
+    results = tmp_path / "RESULTS.md"
+    proc = subprocess.run([sys.executable, str(BENCH / "make_results.py"), "--out", str(out),
+                           "--published", str(pub), "--commentary",
+                           str(tmp_path / "commentary.md"), "--results", str(results)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    text = results.read_text()
+    assert "## Test 1:" in text and "JT is slow." in text
+    jpi = next(line for line in text.splitlines() if line.startswith("| PA10-JPI |"))
+    assert "100 / " in jpi and "99.45 / " in jpi
+    assert "## Test 10" in text and "missing" in text
