@@ -278,6 +278,40 @@ def section(test: int, out_dir: pathlib.Path, pub_dir: pathlib.Path, comments: d
     return "\n".join(s)
 
 
+#: measured tables beyond the ten tests, in out/: (file stem, title, how it was made)
+BEYOND = [
+    ("strategies", "Multi-start strategies at 10,000 targets (issue 5)",
+     "`python benchmarks/bench_solve.py --only strategies --n 10000` (table copied from its "
+     "output)"),
+    ("best_settings", "Best settings: jaxik's recommended configuration on seven robots",
+     "`python benchmarks/thesis/best_settings.py`"),
+    ("scaling", "Scaling with the number of targets (PR2 arm)",
+     "`python benchmarks/thesis/scaling.py`"),
+    ("peers", "Peer comparison: roboticstoolbox-python ik_LM",
+     "`python benchmarks/bench_peers.py --out benchmarks/thesis/out` (in a venv with "
+     "roboticstoolbox-python)"),
+]
+
+
+def beyond(out_dir: pathlib.Path, commentary: pathlib.Path) -> list:
+    """Sections for the measured tables of :data:`BEYOND` that exist in ``out_dir``, each with
+    the commentary section of the same title stem (``## Beyond: <stem>``) when present."""
+    notes = read_sections(commentary, r"Beyond: (\w+)")
+    parts = []
+    for stem, title, how in BEYOND:
+        f = out_dir / f"{stem}.md"
+        if not f.exists():
+            continue
+        body = f.read_text().strip()
+        body = re.sub(r"^# .*\n", "", body)  # the file's own title
+        body = re.sub(r"^(#+) ", lambda m: "#" * (len(m.group(1)) + 2) + " ", body,
+                      flags=re.M)
+        parts += [f"## {title}", "", f"Made by {how}.", "", body, ""]
+        if stem in notes:
+            parts += ["### Commentary", "", notes[stem], ""]
+    return parts
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=pathlib.Path, default=HERE / "out",
@@ -302,8 +336,12 @@ def main(argv=None) -> int:
              run_summary(args.out), TIMING]
     if general:
         parts += ["## General remarks", "", general, ""]
+    headline = read_sections(args.commentary, r"(Headline)\b").get("Headline", "")
+    if headline:
+        parts[4:4] = ["## Headline", "", headline, ""]
     for t in TESTS:
         parts.append(section(t, args.out, args.published, comments, notes, rel))
+    parts += beyond(args.out, args.commentary)
     args.results.write_text("\n".join(parts))
     print(f"wrote {args.results}", file=sys.stderr)
     return 0
