@@ -94,8 +94,9 @@ RECOMMENDED_CONFIG = "DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI60"
 #: the multi-start strategy that goes with :data:`RECOMMENDED_CONFIG`: a cascade. Each target
 #: first starts from the nearest configuration of the RND10000 seed bank (most converge in a
 #: few iterations from there); the few left unsolved get eight parallel starts (the thesis's
-#: q0 and seven random ones), and those still left the ten nearest bank entries at once.
-RECOMMENDED_SEEDS = "kdtree:1,parallel:8,kdtree:10:parallel"
+#: q0 and seven random ones), those still left the ten nearest bank entries at once, and the
+#: last few (2 in 10,000 PUMA targets, near wrist singularities) 32 parallel starts.
+RECOMMENDED_SEEDS = "kdtree:1,parallel:8,kdtree:10:parallel,parallel:32"
 
 _FIELDS = ("q", "success", "reached", "in_range", "iterations", "pos_err", "rot_err",
            "residual_norm", "status")

@@ -42,7 +42,7 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help='multi-start strategy: "serial:K", "kdtree:K", "kdtree:K:parallel", '
                         '"parallel:K", "race:KEY1|KEY2", "stepwise:D", or a cascade "A,B" '
                         '(later stages only for targets still unsolved), e.g. '
-                        '"kdtree:1,parallel:8,kdtree:10:parallel" (default: one start)')
+                        '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: one start)')
     p.add_argument("--chunk", type=int, default=4096, help="lanes per device batch")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
