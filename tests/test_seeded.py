@@ -126,6 +126,10 @@ def test_bad_seed_arguments(setup):
         jaxik.solve(chain, T, seeds="kdtree:2", bank="not a bank")
     with pytest.raises(ValueError, match="seed"):
         jaxik.solve(chain, T, seeds="parallel:2", seed=-1)
+    with pytest.raises(ValueError, match="seed"):
+        jaxik.solve(chain, T, seeds="parallel:2", seed=1.5)  # not silently truncated
+    with pytest.raises(ValueError, match="round_iters"):
+        jaxik.solve(chain, T, seeds="parallel:2", round_iters=0)
 
 
 def test_cascade_traced_and_host(setup):

@@ -181,9 +181,12 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
         T = jnp.concatenate([T, jnp.broadcast_to(T[:1], (Np - N, 4, 4))])
         q0 = jnp.concatenate([q0, jnp.broadcast_to(q0[:1], (Np - N,) + q0.shape[1:])])
     if seeds is not None:
+        from ..multistart import _check_iters, _nonneg_int, _round_iters
+
+        seed = _nonneg_int(seed, "seed")  # static arguments: checked, never truncated
         res = _seeded_core(chain, cfg, T, q0, bank_index(chain, seeds, bank, cfg, seed),
-                           strategy=seeds, seed=int(seed), round_iters=int(round_iters),
-                           iters_per_trial=iters_per_trial)
+                           strategy=seeds, seed=seed, round_iters=_round_iters(round_iters),
+                           iters_per_trial=_check_iters(iters_per_trial))
         return jax.tree_util.tree_map(lambda x: x[:N].reshape(lead + x.shape[1:]), res)
     res = _solve_core(chain, cfg, T, q0)
     return jax.tree_util.tree_map(lambda x: x[:N].reshape(lead + x.shape[1:]), res)
