@@ -6,16 +6,19 @@
 >>> J = M.error_jacobian(metric, chain, q, T_target)   # (..., m, dof), jax.jacfwd through FK
 >>> ok = M.thesis_success(T_actual, T_target)   # 6.1.10: 10 mm per coordinate, 1 deg per axis
 
-A metric is a hashable, leaf-less pytree (usable as a static ``jit`` argument) with ``.key``,
-``.size``, ``.singular(T_actual, T_target)`` and ``__call__(T_actual, T_target) -> (..., m)``.
+A metric is a dataclass pytree (static structure hashed by value, weights as array leaves) with
+``.key``, ``.size``, ``.constraints`` (what it pins down: position coordinates and frame axes,
+:mod:`jaxik.metrics.constraints`), ``.singular(T_actual, T_target)`` and
+``__call__(T_actual, T_target) -> (..., m)``. Unweighted metrics have no leaves and can also be
+static ``jit`` arguments.
 Combine with ``+`` or a ``"+"`` key (:class:`Combined`, eq. 5.2), weight with
 :class:`Weighted` (eq. 5.4, ``W`` is a traced array) and stack task frames with
 :class:`MultiFrame`. ``names()`` lists every key.
 
 A residual's zero set is the target pose except where a docstring says otherwise (``LIN``'s
 sin-vector at a half turn, ``DiNoQu`` for two half turns, single-axis ``AxInPr``, partial
-``DiCaCo``); success is always judged by the true pose error (:func:`thesis_success`,
-:func:`geodesic_success`).
+``DiCaCo``); success is always judged by the true pose error of the declared parts (:mod:`.success`:
+:func:`thesis_success`, :func:`geodesic_success`, ``metric=`` selects what is checked).
 """
 
 from __future__ import annotations
@@ -34,8 +37,10 @@ from .orientation_quaternion import (NormalizedQuaternionDifference, QuaternionA
 from .orientation_vector import OrientationVectorDifference, RelativeOrientationVector
 from .position import CartesianDifference, EuclideanDistance
 from .registry import get, names, orientation_names, position_names
-from .success import (Criterion, axis_angles, geodesic_criterion, geodesic_success,
-                      thesis_criterion, thesis_success)
+from .constraints import FULL_POSE, NOTHING, POSITION, ROTATION, Constraints
+from .success import (Criterion, PoseMask, axis_angles, check_tolerances, constraint_mask,
+                      geodesic_criterion, geodesic_success, recheck, success_criterion,
+                      thesis_criterion, thesis_success, tolerance_floor)
 
 __all__ = [
     # registry
@@ -52,9 +57,11 @@ __all__ = [
     "QuaternionInnerProduct", "QuaternionAngle",
     "OrientationVectorDifference", "RelativeOrientationVector",
     "EulerAngleDifference", "RelativeEulerAngles",
-    # success (6.1.10)
-    "Criterion", "thesis_criterion", "thesis_success", "geodesic_criterion",
-    "geodesic_success", "axis_angles",
+    # declared constraints and success (6.1.10)
+    "Constraints", "FULL_POSE", "POSITION", "ROTATION", "NOTHING", "PoseMask",
+    "constraint_mask", "Criterion", "success_criterion", "thesis_criterion", "thesis_success",
+    "geodesic_criterion", "geodesic_success", "axis_angles", "recheck", "check_tolerances",
+    "tolerance_floor",
     # Jacobians (3.59-3.61)
     "residual", "error_jacobian", "error_and_jacobian", "task_jacobian", "pose_jacobian",
 ]

@@ -1,9 +1,15 @@
 """The metric protocol and the ways to combine metrics (thesis 5, eq. 5.2 and 5.4).
 
 A metric is a pure function ``metric(T_actual, T_target) -> (..., m)`` on ``(..., 4, 4)`` poses
-with a declared size ``m`` (``metric.size``). Metric objects are frozen dataclasses registered
-as leaf-less pytrees (``jax.tree_util.register_static``): they are hashable, so they can be a
-static argument of ``jax.jit``, and they can also be passed as ordinary arguments.
+with a declared size ``m`` (``metric.size``) and a declaration of what it pins down
+(``metric.constraints``, :mod:`jaxik.metrics.constraints`), which is what success is judged on.
+
+Metric objects are frozen dataclasses registered as pytrees (:func:`register_metric`): their
+structure (keys, coordinate and axis selections, powers, parametrizations) is static pytree
+metadata, hashed and compared by value; their numbers (the weights ``W`` of :class:`Weighted`)
+are array leaves. So a metric can be an ordinary argument of a jitted function (or a pytree
+child of a solver config), and a new weight array of the same shape never recompiles. A metric
+without array leaves (every unweighted metric) is also hashable and can be a static argument.
 
 Composites:
 
@@ -33,11 +39,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .constraints import NOTHING, POSITION, ROTATION, Constraints
+
 __all__ = ["Metric", "PositionMetric", "OrientationMetric", "Combined", "Weighted",
-           "MultiFrame", "check_poses", "guard_tol"]
+           "MultiFrame", "check_poses", "guard_tol", "register_metric"]
 
 
-FULL = frozenset({"position", "orientation"})
+def register_metric(cls, data_fields=()):
+    """Register the metric dataclass ``cls`` as a pytree: ``data_fields`` are children (arrays
+    or sub-metrics), every other field is static metadata (hashed by value). Returns ``cls``."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    meta = [n for n in names if n not in data_fields]
+    return jax.tree_util.register_dataclass(cls, data_fields=list(data_fields),
+                                            meta_fields=meta)
 
 
 def guard_tol(x) -> float:
@@ -86,17 +100,46 @@ class Metric(abc.ABC):
     #: frames consumed from the pose arrays (1, or n for :class:`MultiFrame`)
     n_frames = 1
 
+    def _groups(self) -> tuple:
+        """``((start, stop, Constraints), ...)`` over the residual entries of a single-frame
+        metric (see :meth:`constraint_groups`); the base class declares nothing."""
+        return ()
+
+    def constraint_groups(self) -> tuple:
+        """``((frame, start, stop, Constraints), ...)``: residual entries ``start:stop``
+        constrain the declared parts of task frame ``frame`` (together, not one by one).
+        Structural (independent of weight values); see :mod:`jaxik.metrics.constraints`."""
+        return tuple((0, a, b, c) for a, b, c in self._groups())
+
+    def group_active(self, groups) -> tuple:
+        """Per group of :meth:`constraint_groups`: whether it is in effect (Python ``True``, or
+        for :class:`Weighted` a boolean array: some weight acting on it is nonzero)."""
+        return (True,) * len(groups)
+
     @property
-    def constrains(self) -> frozenset:
-        """Which of ``{"position", "orientation"}`` the residual pins down completely (its
-        zero set restricted to that part is exactly "equal")."""
-        return frozenset()
+    def frame_constraints(self) -> tuple:
+        """One :class:`Constraints` per task frame: the union of the groups on that frame
+        (structural: a zero weight of :class:`Weighted` is taken into account only by the
+        success criterion, :func:`jaxik.metrics.success.constraint_mask`, and by
+        :attr:`Weighted.constraints` when its weights are concrete)."""
+        out = [NOTHING] * self.n_frames
+        for f, _, _, c in self.constraint_groups():
+            out[f] = out[f] | c
+        return tuple(out)
+
+    @property
+    def constraints(self):
+        """What the metric pins down: a :class:`Constraints` (a tuple of them, one per frame,
+        for a multi-frame metric). An empty declaration means the criterion judges the full
+        pose."""
+        fc = self.frame_constraints
+        return fc[0] if self.n_frames == 1 else fc
 
     @property
     def partial(self) -> bool:
         """True when the zero set is larger than "poses equal" by design (a partial task:
         position only, orientation only, a subset of coordinates or of axes)."""
-        return self.constrains != FULL
+        return not all(c.full for c in self.frame_constraints)
 
     @property
     @abc.abstractmethod
@@ -139,9 +182,8 @@ class PositionMetric(Metric):
     """A metric on the translation parts only (thesis 5.1). ``on_points(p_actual, p_target)``
     evaluates it on ``(..., 3)`` points (task points)."""
 
-    @property
-    def constrains(self) -> frozenset:
-        return frozenset({"position"})
+    def _groups(self) -> tuple:
+        return ((0, self.size, POSITION),)
 
     def on_points(self, p_actual, p_target):
         pa = _as_float(p_actual, "p_actual")
@@ -160,9 +202,8 @@ class OrientationMetric(Metric):
     """A metric on the rotation parts only (thesis 5.2). ``on_rotations(R_actual, R_target)``
     evaluates it on ``(..., 3, 3)`` rotation matrices."""
 
-    @property
-    def constrains(self) -> frozenset:
-        return frozenset({"orientation"})
+    def _groups(self) -> tuple:
+        return ((0, self.size, ROTATION),)
 
     def on_rotations(self, R_actual, R_target):
         Ra = _as_float(R_actual, "R_actual")
@@ -213,12 +254,12 @@ class Combined(Metric):
     def size(self) -> int:
         return sum(p.size for p in self.parts)
 
-    @property
-    def constrains(self) -> frozenset:
-        out = frozenset()
+    def _groups(self) -> tuple:
+        out, off = [], 0
         for p in self.parts:
-            out = out | p.constrains
-        return out
+            out += [(off + a, off + b, c) for a, b, c in p._groups()]
+            off += p.size
+        return tuple(out)
 
     def _evaluate(self, Ta, Tt):
         return jnp.concatenate([p._evaluate(Ta, Tt) for p in self.parts], -1)
@@ -267,9 +308,15 @@ class MultiFrame(Metric):
     def size(self) -> int:
         return sum(p.size for p in self.parts)
 
-    @property
-    def partial(self) -> bool:
-        return any(p.partial for p in self.parts)
+    def constraint_groups(self) -> tuple:
+        """Groups of every part, on that part's frame (see :meth:`Metric.constraint_groups`).
+        The criterion checks each frame on what its part declares; every frame whose part
+        declares something is checked, and all of them must pass."""
+        out, off = [], 0
+        for i, p in enumerate(self.parts):
+            out += [(i, off + a, off + b, c) for _, a, b, c in p.constraint_groups()]
+            off += p.size
+        return tuple(out)
 
     def _evaluate(self, Ta, Tt):
         return jnp.concatenate([p._evaluate(Ta[..., i, :, :], Tt[..., i, :, :])
@@ -282,19 +329,34 @@ class MultiFrame(Metric):
         return out
 
 
+@dataclasses.dataclass(frozen=True, eq=False, repr=False, init=False)
 class Weighted(Metric):
     """``e = W f`` (thesis eq. 5.4): a weighting matrix ``W`` (``m x p``) applied to the
     residual ``f`` of ``metric`` (size ``p``). A 1-D ``W`` of length ``p`` is a diagonal
     weighting. ``W`` is an array pytree leaf (changing its values never recompiles), so pass a
-    ``Weighted`` metric to ``jit`` as an ordinary argument, not a static one.
+    ``Weighted`` metric to ``jit`` as an ordinary argument, not a static one (as a static
+    argument it is hashed by identity).
 
     As the thesis notes, ``W f`` is an error vector (zero iff the poses are equal) only when
-    ``W`` has full column rank (diagonal: no zero weight); ``partial`` reports that."""
+    ``W`` has full column rank (diagonal: no zero weight); ``partial`` reports that.
+
+    Declared constraints: those of ``metric`` minus the groups every weight of which is zero
+    (:mod:`jaxik.metrics.constraints`). The success criterion evaluates that rule on the weight
+    values (also when they are traced); :attr:`constraints` applies it when ``W`` is concrete
+    and reports the structural declaration of ``metric`` otherwise."""
+
+    metric: Metric
+    W: jax.Array
 
     def __init__(self, metric: Metric, W):
         if not isinstance(metric, Metric) or isinstance(metric, Weighted):
             raise ValueError(f"metric must be an unweighted jaxik metric, got {metric!r}")
-        W = jnp.asarray(W)
+        if not isinstance(W, jax.core.Tracer):
+            try:
+                W = jnp.asarray(W)
+            except TypeError as err:
+                raise ValueError(f"W must be an array of weights, got {type(W).__name__}") \
+                    from err
         if not jnp.issubdtype(W.dtype, jnp.floating):
             W = W.astype(jnp.result_type(float))
         if W.ndim == 1:
@@ -309,8 +371,8 @@ class Weighted(Metric):
             raise ValueError(f"W must be a vector or a matrix, got shape {tuple(W.shape)}")
         if not isinstance(W, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(W))):
             raise ValueError("W contains NaN or infinite entries")
-        self.metric = metric
-        self.W = W
+        object.__setattr__(self, "metric", metric)
+        object.__setattr__(self, "W", W)
 
     @property
     def n_frames(self) -> int:
@@ -323,6 +385,30 @@ class Weighted(Metric):
     @property
     def size(self) -> int:
         return self.metric.size if self.W.ndim == 1 else int(self.W.shape[0])
+
+    def constraint_groups(self) -> tuple:
+        return self.metric.constraint_groups()
+
+    def group_active(self, groups) -> tuple:
+        """A group is in effect iff some weight acting on its entries is nonzero (for a matrix
+        ``W``: some entry of its columns ``start:stop``)."""
+        W = self.W
+        out = []
+        for _, a, b, _ in groups:
+            cols = W[a:b] if W.ndim == 1 else W[:, a:b]
+            out.append(jnp.any(cols != 0))
+        return tuple(out)
+
+    @property
+    def frame_constraints(self) -> tuple:
+        if isinstance(self.W, jax.core.Tracer):
+            return self.metric.frame_constraints
+        groups = self.constraint_groups()
+        out = [NOTHING] * self.n_frames
+        for (f, _, _, c), on in zip(groups, self.group_active(groups)):
+            if bool(on):
+                out[f] = out[f] | c
+        return tuple(out)
 
     @property
     def partial(self) -> bool:
@@ -346,17 +432,22 @@ class Weighted(Metric):
         return self.metric._singular(Ta, Tt)
 
 
-jax.tree_util.register_static(Combined)
-jax.tree_util.register_static(MultiFrame)
-jax.tree_util.register_pytree_node(
-    Weighted,
-    lambda w: ((w.W,), w.metric),
-    lambda metric, leaves: _weighted_unflatten(metric, leaves[0]),
-)
+register_metric(Combined, data_fields=("parts",))
+register_metric(MultiFrame, data_fields=("parts",))
 
 
-def _weighted_unflatten(metric, W):
+def _weighted_unflatten(_, children):
+    # rebuilt without validation: jax rebuilds pytrees with tracers or placeholders as leaves
     obj = object.__new__(Weighted)
-    obj.metric = metric
-    obj.W = W
+    object.__setattr__(obj, "metric", children[0])
+    object.__setattr__(obj, "W", children[1])
     return obj
+
+
+jax.tree_util.register_pytree_with_keys(
+    Weighted,
+    lambda w: (((jax.tree_util.GetAttrKey("metric"), w.metric),
+                (jax.tree_util.GetAttrKey("W"), w.W)), None),
+    _weighted_unflatten,
+    flatten_func=lambda w: ((w.metric, w.W), None),
+)

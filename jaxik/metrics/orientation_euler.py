@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import rotations as rot
-from .base import OrientationMetric
+from .base import OrientationMetric, register_metric
 
 __all__ = ["EulerAngleDifference", "RelativeEulerAngles"]
 
@@ -90,4 +90,4 @@ class RelativeEulerAngles(OrientationMetric):
 
 
 for _cls in (EulerAngleDifference, RelativeEulerAngles):
-    jax.tree_util.register_static(_cls)
+    register_metric(_cls)

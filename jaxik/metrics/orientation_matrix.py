@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 
 from .. import rotations as rot
-from .base import OrientationMetric
+from .constraints import Constraints
+from .base import OrientationMetric, register_metric
 
 __all__ = ["AxisInnerProduct", "RelativeRotationMatrix", "RelativeRotationTrace",
            "RelativeRotationAngle", "RotationMatrixDifference", "AXIS_SELECTIONS"]
@@ -52,9 +53,9 @@ class AxisInnerProduct(OrientationMetric):
     def size(self) -> int:
         return len(self.axes)
 
-    @property
-    def constrains(self) -> frozenset:
-        return frozenset({"orientation"}) if len(self.axes) >= 2 else frozenset()
+    def _groups(self) -> tuple:
+        # one group per axis (the union of two axes is the full rotation)
+        return tuple((i, i + 1, Constraints("", a)) for i, a in enumerate(self.axes))
 
     def _rot(self, Ra, Rt):
         dots = jnp.sum(Ra * Rt, axis=-2)  # column-wise inner products, (..., 3)
@@ -147,4 +148,4 @@ class RotationMatrixDifference(OrientationMetric):
 
 for _cls in (AxisInnerProduct, RelativeRotationMatrix, RelativeRotationTrace,
              RelativeRotationAngle, RotationMatrixDifference):
-    jax.tree_util.register_static(_cls)
+    register_metric(_cls)

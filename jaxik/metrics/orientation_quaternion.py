@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import rotations as rot
-from .base import OrientationMetric, guard_tol
+from .base import OrientationMetric, guard_tol, register_metric
 
 __all__ = ["NormalizedQuaternionDifference", "RelativeQuaternion", "QuaternionDifference",
            "QuaternionInnerProduct", "QuaternionAngle"]
@@ -150,4 +150,4 @@ class QuaternionAngle(OrientationMetric):
 
 for _cls in (NormalizedQuaternionDifference, RelativeQuaternion, QuaternionDifference,
              QuaternionInnerProduct, QuaternionAngle):
-    jax.tree_util.register_static(_cls)
+    register_metric(_cls)

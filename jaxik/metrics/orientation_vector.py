@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import rotations as rot
-from .base import OrientationMetric, guard_tol
+from .base import OrientationMetric, guard_tol, register_metric
 
 __all__ = ["OrientationVectorDifference", "RelativeOrientationVector"]
 
@@ -112,4 +112,4 @@ class RelativeOrientationVector(OrientationMetric):
 
 
 for _cls in (OrientationVectorDifference, RelativeOrientationVector):
-    jax.tree_util.register_static(_cls)
+    register_metric(_cls)

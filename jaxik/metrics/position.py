@@ -8,7 +8,8 @@ from typing import Tuple
 import jax
 import jax.numpy as jnp
 
-from .base import PositionMetric
+from .constraints import Constraints
+from .base import PositionMetric, register_metric
 
 __all__ = ["CartesianDifference", "EuclideanDistance", "COORD_SELECTIONS"]
 
@@ -53,9 +54,9 @@ class CartesianDifference(PositionMetric):
     def size(self) -> int:
         return len(self.coords)
 
-    @property
-    def constrains(self) -> frozenset:
-        return frozenset({"position"}) if self.coords == "xyz" else frozenset()
+    def _groups(self) -> tuple:
+        # one group per coordinate: a weight can drop a single coordinate
+        return tuple((i, i + 1, Constraints(c, "")) for i, c in enumerate(self.coords))
 
     def _points(self, pa, pt):
         d = pa - pt
@@ -93,4 +94,4 @@ class EuclideanDistance(PositionMetric):
 
 
 for _cls in (CartesianDifference, EuclideanDistance):
-    jax.tree_util.register_static(_cls)
+    register_metric(_cls)

@@ -8,8 +8,9 @@ Jacobian, i.e. the chain rule applied to ``metric(fk(q), T_target)`` without dif
 through the kinematics a second time. ``tests/test_solvers.py`` checks it against
 ``jax.jacfwd`` of the composed function.
 
-Success is never judged by the residual: :func:`pose_criterion` uses the true pose error
-(position coordinates / distance and rotation angles), as DESIGN.md requires.
+Success is never judged by the residual: :func:`pose_criterion` uses the true pose error of
+the parts the metric declares (:func:`constrained_parts`), as DESIGN.md requires. Both are thin
+wrappers around :mod:`jaxik.metrics.success`, the one success criterion of jaxik.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import metrics as _metrics
-from ..rotations import angle_between
+from ..metrics import success as _success
 from ..kinematics import _jacobian_single, _to_matrix
 
 __all__ = [
@@ -29,10 +30,11 @@ __all__ = [
     "error_jacobian",
     "pose_errors",
     "pose_criterion",
+    "constrained_parts",
     "CRITERIA",
 ]
 
-CRITERIA = ("thesis", "geodesic")
+CRITERIA = _success.CRITERIA
 
 
 @functools.lru_cache(maxsize=None)
@@ -91,47 +93,43 @@ def error_jacobian(metric, chain, q, T_target, ee: int = 0):
 # ---------------------------------------------------------------------- success criteria
 def pose_errors(T, T_target):
     """True pose error: position distance (m) and rotation angle of ``R R_d^T`` (rad), both
-    computed robustly (``atan2`` of the sine and cosine parts, accurate near 0 and pi)."""
-    dp = T[..., :3, 3] - T_target[..., :3, 3]
-    pos = jnp.sqrt(jnp.sum(dp * dp, axis=-1))
-    return pos, angle_between(T[..., :3, :3], T_target[..., :3, :3])
+    computed robustly (``atan2`` of the sine and cosine parts, accurate near 0 and pi);
+    :func:`jaxik.metrics.success.pose_errors`."""
+    return _success.pose_errors(T, T_target)
 
 
-def constrained_parts(metric) -> tuple:
-    """``(position, orientation)``: which parts of the pose the residual pins down; the
-    success criterion ignores a part the metric does not constrain (a position-only task
-    succeeds whatever the orientation). Metrics without a ``constrains`` attribute are
-    assumed to constrain both."""
-    c = getattr(resolve_metric(metric), "constrains", None)
-    if c is None:
-        return True, True
-    return "position" in c, "orientation" in c
+def constrained_parts(metric):
+    """What the success criterion checks for ``metric`` (key or object): a
+    :class:`jaxik.metrics.success.PoseMask` of the declared position coordinates and frame
+    axes (:func:`jaxik.metrics.success.constraint_mask`; boolean arrays, traced when the
+    metric's weights are). A metric that declares nothing, or a user-defined callable without
+    a declaration, is judged on the full pose."""
+    m = resolve_metric(metric)
+    return _success.constraint_mask(m)
+
+
+def _as_mask(parts):
+    if isinstance(parts, _success.PoseMask):
+        return parts
+    try:
+        check_p, check_r = (bool(p) for p in parts)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"parts must be a PoseMask (constrained_parts) or a pair of booleans "
+                         f"(position, orientation), got {parts!r}") from err
+    if not check_p and not check_r:  # never judged on nothing
+        check_p = check_r = True
+    return _success.PoseMask(jnp.full((3,), check_p), jnp.full((3,), check_r))
 
 
 def pose_criterion(kind: str, T, T_target, pos_tol, rot_tol, parts=(True, True)):
-    """Whether a pose meets the success criterion.
+    """Whether a pose meets the success criterion (``(...,)`` booleans).
 
-    * ``"thesis"`` (section 6.1.10): every position coordinate within ``pos_tol`` (m) and the
-      angle between each pair of corresponding frame axes within ``rot_tol`` (rad);
-    * ``"geodesic"``: position distance <= ``pos_tol`` and rotation angle <= ``rot_tol``
-      (with 1e-6 / 1e-6 this is the strict criterion of the benchmark).
+    * ``"thesis"`` (section 6.1.10): every declared position coordinate within ``pos_tol`` (m)
+      and the angle between each pair of declared frame axes within ``rot_tol`` (rad);
+    * ``"geodesic"``: distance over the declared coordinates <= ``pos_tol`` and rotation (or
+      pointing-axis) angle <= ``rot_tol`` (with 1e-6 / 1e-6 this is the strict criterion).
 
-    ``parts = (position, orientation)`` selects which of the two tests apply (see
-    :func:`constrained_parts`)."""
-    check_p, check_r = parts
-    if kind == "thesis":
-        dp = jnp.abs(T[..., :3, 3] - T_target[..., :3, 3])
-        dots = jnp.sum(T[..., :3, :3] * T_target[..., :3, :3], axis=-2)
-        ok_p = jnp.all(dp <= pos_tol, axis=-1)
-        ok_r = jnp.all(dots >= jnp.cos(rot_tol), axis=-1)
-    elif kind == "geodesic":
-        pos, rot = pose_errors(T, T_target)
-        ok_p, ok_r = pos <= pos_tol, rot <= rot_tol
-    else:
-        raise ValueError(f"criterion must be one of {CRITERIA}, got {kind!r}")
-    ok = jnp.ones(jnp.shape(ok_p), bool)
-    if check_p:
-        ok = ok & ok_p
-    if check_r:
-        ok = ok & ok_r
-    return ok
+    ``parts``: the :class:`~jaxik.metrics.success.PoseMask` of :func:`constrained_parts`, or
+    a pair ``(position, orientation)`` of booleans (``(False, False)`` means the full pose).
+    :func:`jaxik.metrics.success.evaluate` does the work."""
+    return _success.evaluate(kind, T, T_target, pos_tol, rot_tol, _as_mask(parts)).success
