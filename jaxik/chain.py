@@ -24,50 +24,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Sequence
 
 import jax
 import numpy as np
 
-from . import transforms as tf
+from .dh import ANGLE_UNITS, LENGTH_UNITS, dh_joint_specs, scale_translation, unit_scale
+from .joints import FIXED, KINDS, PRISMATIC, REVOLUTE, JointSpec, nearest_first
+from .joints import as_point as _point
+from .joints import as_transform as _transform
+from .joints import entries as _triples
 
-__all__ = ["Chain", "JointSpec", "REVOLUTE", "PRISMATIC", "FIXED"]
-
-REVOLUTE = "revolute"
-PRISMATIC = "prismatic"
-FIXED = "fixed"
-_KINDS = (REVOLUTE, PRISMATIC, FIXED)
-
-_ANGLE_UNITS = {"deg": np.pi / 180.0, "degree": np.pi / 180.0, "degrees": np.pi / 180.0,
-                "rad": 1.0, "radian": 1.0, "radians": 1.0}
-_LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
-
-
-@dataclass
-class JointSpec:
-    """Host-side description of one row, used to assemble a :class:`Chain`.
-
-    ``parent`` is the index of the parent row in the list being assembled (``-1``: base).
-    ``lower``/``upper`` are in radians (revolute) or metres (prismatic); ``limited=False``
-    marks a joint whose range is nominal only (continuous joints, or joints the thesis leaves
-    unlimited): solvers then do not enforce it, sampling and default starts still use it.
-    """
-
-    name: str
-    kind: str
-    parent: int
-    pre: np.ndarray
-    post: np.ndarray
-    lower: float = -np.inf
-    upper: float = np.inf
-    limited: bool = True
-    link_name: str = ""
-
-
-def _unit(table: Mapping[str, float], unit: str, what: str) -> float:
-    if not isinstance(unit, str) or unit.lower() not in table:
-        raise ValueError(f"{what} must be one of {sorted(set(table))}, got {unit!r}")
-    return table[unit.lower()]
+__all__ = ["Chain", "JointSpec", "REVOLUTE", "PRISMATIC", "FIXED", "dh_joint_specs"]
 
 
 @dataclass(frozen=True)
@@ -162,6 +130,8 @@ class Chain:
                 raise ValueError(f"unknown end-effector {ee!r} for chain {self.name!r}; "
                                  f"known: {list(self.ee_names)}")
             return self.ee_names.index(ee)
+        if isinstance(ee, bool) or not isinstance(ee, (int, np.integer)):
+            raise ValueError(f"end-effector must be an index or a name, got {ee!r}")
         i = int(ee)
         if not 0 <= i < self.n_ee:
             raise ValueError(f"end-effector index {ee!r} out of range for chain {self.name!r} "
@@ -179,6 +149,8 @@ class Chain:
                 return self.joint_names.index(link)
             raise ValueError(f"unknown link {link!r} for chain {self.name!r}; known links: "
                              f"{list(self.link_names)}")
+        if isinstance(link, bool) or not isinstance(link, (int, np.integer)):
+            raise ValueError(f"link must be a name or a row index, got {link!r}")
         i = int(link)
         if not -1 <= i < self.n_rows:
             raise ValueError(f"link index {link!r} out of range (-1..{self.n_rows - 1})")
@@ -199,57 +171,78 @@ class Chain:
         ``"ee"`` on the last row with an identity tool. ``points``: list of
         ``(name, link_or_row, xyz)`` task points.
         """
+        if isinstance(joints, (str, bytes)) or not hasattr(joints, "__iter__"):
+            raise ValueError(f"joints must be a sequence of JointSpec, got {joints!r}")
         joints = list(joints)
+        if not joints:
+            raise ValueError("joints must not be empty")
         kinds, parents, names, links, limited = [], [], [], [], []
         pre, post, lower, upper = [], [], [], []
         for i, j in enumerate(joints):
-            if j.kind not in _KINDS:
-                raise ValueError(f"joint {j.name!r}: kind must be one of {_KINDS}, got {j.kind!r}")
-            if not (-1 <= int(j.parent) < i):
-                raise ValueError(f"joint {j.name!r}: parent index {j.parent} must refer to an "
+            if not isinstance(j, JointSpec):
+                raise ValueError(f"joints[{i}] must be a JointSpec, got {type(j).__name__}")
+            if not isinstance(j.name, str) or not j.name:
+                raise ValueError(f"joints[{i}]: name must be a non-empty string, got {j.name!r}")
+            if j.kind not in KINDS:
+                raise ValueError(f"joint {j.name!r}: kind must be one of "
+                                 f"{nearest_first(j.kind, KINDS)} (nearest first), got {j.kind!r}")
+            if (isinstance(j.parent, bool) or not isinstance(j.parent, (int, np.integer))
+                    or not -1 <= int(j.parent) < i):
+                raise ValueError(f"joint {j.name!r}: parent index {j.parent!r} must refer to an "
                                  f"earlier row (or -1 for the base)")
             kinds.append(j.kind)
             parents.append(int(j.parent))
-            names.append(str(j.name))
+            names.append(j.name)
             links.append(str(j.link_name or j.name))
-            pre.append(tf.check_homogeneous(j.pre, f"joint {j.name!r} fixed transform"))
-            post.append(tf.check_homogeneous(j.post, f"joint {j.name!r} fixed transform"))
+            pre.append(_transform(j.pre, f"joint {j.name!r} fixed transform (pre)"))
+            post.append(_transform(j.post, f"joint {j.name!r} fixed transform (post)"))
             if j.kind != FIXED:
-                lo, hi = float(j.lower), float(j.upper)
+                try:
+                    lo, hi = float(j.lower), float(j.upper)
+                except (TypeError, ValueError):
+                    raise ValueError(f"joint {j.name!r}: limits must be numbers, got lower="
+                                     f"{j.lower!r}, upper={j.upper!r}") from None
                 if np.isnan(lo) or np.isnan(hi):
                     raise ValueError(f"joint {j.name!r}: limits must not be NaN "
                                      f"(use -inf/inf for an unlimited joint)")
                 if lo > hi:
                     raise ValueError(f"joint {j.name!r}: lower limit {lo} is greater than upper "
                                      f"limit {hi}")
+                if lo == np.inf or hi == -np.inf:
+                    raise ValueError(f"joint {j.name!r}: limits [{lo}, {hi}] leave no value")
+                if not isinstance(j.limited, (bool, np.bool_)):
+                    raise ValueError(f"joint {j.name!r}: limited must be True or False, got "
+                                     f"{j.limited!r}")
                 lower.append(lo)
                 upper.append(hi)
                 limited.append(bool(j.limited) and np.isfinite(lo) and np.isfinite(hi))
+        if not lower:
+            raise ValueError("a chain needs at least one revolute or prismatic joint; all rows "
+                             "are fixed")
         if len(set(names)) != len(names):
             dup = sorted({n for n in names if names.count(n) > 1})
             raise ValueError(f"duplicate joint names {dup}")
-        base = np.eye(4) if base is None else tf.check_homogeneous(base, "base")
+        base = np.eye(4) if base is None else _transform(base, "base")
         n = len(joints)
         proto = cls(pre=None, post=None, lower=None, upper=None, base=None, tools=None,
-                    points=None, name=name, kinds=tuple(kinds), parents=tuple(parents),
+                    points=None, name=str(name), kinds=tuple(kinds), parents=tuple(parents),
                     joint_names=tuple(names), link_names=tuple(links), limited=tuple(limited),
                     ee_rows=(), ee_names=(), point_rows=(), point_names=())
         if end_effectors is None:
             end_effectors = [("ee", n - 1, np.eye(4))]
         ee_rows, ee_names, tools = [], [], []
-        for ee_name, link, tool in end_effectors:
+        for ee_name, link, tool in _triples(end_effectors, "end_effectors", "name, link, tool"):
             ee_rows.append(proto.row_of_link(link))
             ee_names.append(str(ee_name))
             tools.append(np.eye(4) if tool is None
-                         else tf.check_homogeneous(tool, f"tool of end-effector {ee_name!r}"))
+                         else _transform(tool, f"tool of end-effector {ee_name!r}"))
+        if not ee_rows:
+            raise ValueError("end_effectors must not be empty")
         pt_rows, pt_names, pts = [], [], []
-        for pt_name, link, xyz in (points or []):
+        for pt_name, link, xyz in _triples(points or [], "points", "name, link, xyz"):
             pt_rows.append(proto.row_of_link(link))
             pt_names.append(str(pt_name))
-            v = np.asarray(xyz, dtype=np.float64)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"task point {pt_name!r} must be a finite 3-vector, got {xyz!r}")
-            pts.append(v)
+            pts.append(_point(pt_name, xyz))
         return _frozen(dataclasses.replace(
             proto,
             pre=np.stack(pre) if n else np.zeros((0, 4, 4)),
@@ -282,11 +275,16 @@ class Chain:
         """
         specs = dh_joint_specs(rows, convention=convention, angle_unit=angle_unit,
                                length_unit=length_unit)
-        ls = _unit(_LENGTH_UNITS, length_unit, "length_unit")
-        scale = lambda T: None if T is None else _scale_translation(T, ls)  # noqa: E731
-        pts = None if points is None else [(n, l, np.asarray(x, float) * ls) for n, l, x in points]
-        ees = [("ee", len(specs) - 1, scale(tool))]
-        return cls.from_joints(specs, name=name, base=scale(base), end_effectors=ees, points=pts)
+        ls = unit_scale(LENGTH_UNITS, length_unit, "length_unit")
+
+        def scale(T, what):
+            return None if T is None else scale_translation(T, ls, what)
+
+        pts = None if points is None else [
+            (n, l, _point(n, x) * ls) for n, l, x in _triples(points, "points", "name, link, xyz")]
+        ees = [("ee", len(specs) - 1, scale(tool, "tool"))]
+        return cls.from_joints(specs, name=name, base=scale(base, "base"), end_effectors=ees,
+                               points=pts)
 
     @classmethod
     def from_urdf(cls, text_or_path, base_link: str | None = None,
@@ -307,17 +305,21 @@ class Chain:
         """A copy with end-effector ``ee``'s tool transform replaced (4x4, metres)."""
         i = self.ee_index(ee)
         tools = np.array(self.tools, dtype=np.float64, copy=True)
-        tools[i] = tf.check_homogeneous(tool, "tool")
+        tools[i] = _transform(tool, "tool")
         return _frozen(dataclasses.replace(self, tools=tools))
 
     def with_base(self, base) -> "Chain":
         """A copy with the pose of the chain base in the world frame replaced."""
-        return _frozen(dataclasses.replace(self, base=tf.check_homogeneous(base, "base")))
+        return _frozen(dataclasses.replace(self, base=_transform(base, "base")))
 
     def with_limits(self, lower, upper) -> "Chain":
         """A copy with new joint limits (radians / metres, shape ``(dof,)``)."""
-        lo = np.asarray(lower, dtype=np.float64)
-        hi = np.asarray(upper, dtype=np.float64)
+        try:
+            lo = np.asarray(lower, dtype=np.float64)
+            hi = np.asarray(upper, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"lower and upper must be arrays of numbers, got {lower!r}, "
+                             f"{upper!r}") from None
         for nm, v in (("lower", lo), ("upper", hi)):
             if v.shape != (self.dof,):
                 raise ValueError(f"{nm} must have shape ({self.dof},), got {v.shape}")
@@ -334,10 +336,10 @@ class Chain:
     def with_end_effectors(self, end_effectors: Iterable[tuple]) -> "Chain":
         """A copy with end-effectors ``[(name, link, tool_4x4_or_None), ...]``."""
         rows, names, tools = [], [], []
-        for nm, link, tool in end_effectors:
+        for nm, link, tool in _triples(end_effectors, "end_effectors", "name, link, tool"):
             rows.append(self.row_of_link(link))
             names.append(str(nm))
-            tools.append(np.eye(4) if tool is None else tf.check_homogeneous(tool, f"tool {nm!r}"))
+            tools.append(np.eye(4) if tool is None else _transform(tool, f"tool {nm!r}"))
         if not rows:
             raise ValueError("end_effectors must not be empty")
         return _frozen(dataclasses.replace(self, ee_rows=tuple(rows), ee_names=tuple(names),
@@ -346,10 +348,8 @@ class Chain:
     def with_points(self, points: Iterable[tuple]) -> "Chain":
         """A copy with task points ``[(name, link, xyz_in_link_frame), ...]`` (metres)."""
         rows, names, pts = [], [], []
-        for nm, link, xyz in points:
-            v = np.asarray(xyz, dtype=np.float64)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"task point {nm!r} must be a finite 3-vector, got {xyz!r}")
+        for nm, link, xyz in _triples(points, "points", "name, link, xyz"):
+            v = _point(nm, xyz)
             rows.append(self.row_of_link(link))
             names.append(str(nm))
             pts.append(v)
@@ -392,80 +392,3 @@ def _frozen(chain: Chain) -> Chain:
         if isinstance(v, np.ndarray):
             v.flags.writeable = False
     return chain
-
-
-def _scale_translation(T, s: float) -> np.ndarray:
-    A = np.array(T, dtype=np.float64, copy=True)
-    if A.shape != (4, 4):
-        raise ValueError(f"transform must be 4x4, got shape {A.shape}")
-    A[:3, 3] *= s
-    return A
-
-
-def _rows_as_records(rows) -> list[dict]:
-    if hasattr(rows, "to_dict"):  # pandas DataFrame: NaN cells are missing values
-        rows = [{k: v for k, v in r.items() if not (isinstance(v, float) and np.isnan(v))}
-                for r in rows.to_dict("records")]
-    out = []
-    for i, r in enumerate(rows):
-        if not isinstance(r, Mapping):
-            raise ValueError(f"DH row {i} must be a mapping with keys theta, alpha, a, d; got {r!r}")
-        out.append(dict(r))
-    if not out:
-        raise ValueError("DH table must have at least one row")
-    return out
-
-
-def _opt_float(v, default: float) -> float:
-    if v is None:
-        return default
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return default  # e.g. "-" or "–" for fixed rows in printed tables
-    return f
-
-
-def dh_joint_specs(rows, *, convention: str, angle_unit: str, length_unit: str,
-                   prefix: str = "") -> list[JointSpec]:
-    """Convert a DH table (see :meth:`Chain.from_dh`) to a serial list of :class:`JointSpec`."""
-    conv = str(convention).lower()
-    if conv in ("standard", "std", "dh", "classic", "classical"):
-        conv = "standard"
-    elif conv in ("modified", "craig", "mdh"):
-        conv = "modified"
-    else:
-        raise ValueError(f"convention must be 'standard' or 'modified', got {convention!r}")
-    ka = _unit(_ANGLE_UNITS, angle_unit, "angle_unit")
-    kl = _unit(_LENGTH_UNITS, length_unit, "length_unit")
-    specs = []
-    for i, r in enumerate(_rows_as_records(rows)):
-        missing = [k for k in ("theta", "alpha", "a", "d") if k not in r]
-        if missing:
-            raise ValueError(f"DH row {i} is missing {missing}")
-        try:
-            theta, alpha = float(r["theta"]) * ka, float(r["alpha"]) * ka
-            a, d = float(r["a"]) * kl, float(r["d"]) * kl
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"DH row {i}: theta, alpha, a, d must be numbers ({exc})") from None
-        if not np.all(np.isfinite([theta, alpha, a, d])):
-            raise ValueError(f"DH row {i}: theta, alpha, a, d must be finite")
-        kind = str(r.get("type", REVOLUTE)).lower()
-        kind = {"r": REVOLUTE, "p": PRISMATIC, "f": FIXED, "continuous": REVOLUTE}.get(kind, kind)
-        if kind not in _KINDS:
-            raise ValueError(f"DH row {i}: type must be revolute, prismatic or fixed, got "
-                             f"{r.get('type')!r}")
-        unit = ka if kind == REVOLUTE else kl
-        lo = _opt_float(r.get("lower"), -np.inf) * unit
-        hi = _opt_float(r.get("upper"), np.inf) * unit
-        if conv == "standard":
-            pre = np.eye(4)
-            post = tf.rot_z(theta) @ tf.trans(0, 0, d) @ tf.trans(a, 0, 0) @ tf.rot_x(alpha)
-        else:
-            pre = tf.rot_x(alpha) @ tf.trans(a, 0, 0)
-            post = tf.rot_z(theta) @ tf.trans(0, 0, d)
-        nm = str(r.get("name") or f"joint{i + 1}")
-        specs.append(JointSpec(name=prefix + nm, kind=kind, parent=i - 1, pre=pre, post=post,
-                               lower=lo, upper=hi, limited=bool(r.get("limited", True)),
-                               link_name=prefix + str(r.get("link") or f"link{i + 1}")))
-    return specs

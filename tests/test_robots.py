@@ -8,7 +8,7 @@ import reference as ref
 EXPECTED = {  # name: (dof, rows)
     "puma": (6, 6), "pa10": (7, 7), "exo": (9, 15), "pr2_right_arm": (7, 7), "pr2_left_arm": (7, 7),
     "pr2": (18, 18), "pr2_right_arm_free_base": (11, 11), "pr2_left_arm_free_base": (11, 11),
-    "panda": (7, 7), "ur5": (6, 6), "iiwa14": (7, 7),
+    "panda": (7, 7), "ur5": (6, 6), "ur5e": (6, 6), "iiwa14": (7, 7),
 }
 
 
@@ -32,6 +32,38 @@ def test_aliases():
     assert jaxik.load_robot("PUMA560") is jaxik.load_robot("puma")
     assert jaxik.load_robot("pr2_arm").name == "pr2_right_arm"
     assert jaxik.load_robot("franka_panda").name == "panda"
+    assert jaxik.load_robot("UR5e").name == "ur5e" and jaxik.load_robot("ur5_e").name == "ur5e"
+
+
+@pytest.mark.parametrize("name, near", [("ur5x", "ur5"), ("pumaa", "puma"), ("pana", "panda"),
+                                        ("iiwa7", "iiwa")])
+def test_unknown_robot_names_the_nearest(name, near):
+    with pytest.raises(ValueError, match=rf"unknown robot '{name}'; nearest: \['{near}"):
+        jaxik.load_robot(name)
+    with pytest.raises(ValueError, match="robot name must be a string"):
+        jaxik.load_robot(5)
+
+
+def test_ur5e_matches_the_published_dh_table():
+    """Universal Robots' published UR5e table (standard DH), re-derived here in numpy."""
+    d = [0.1625, 0, 0, 0.1333, 0.0997, 0.0996]
+    a = [0, -0.425, -0.3922, 0, 0, 0]
+    alpha = [np.pi / 2, 0, 0, np.pi / 2, -np.pi / 2, 0]
+    c = jaxik.load_robot("ur5e")
+    assert c.active_joint_names == ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1",
+                                    "wrist_2", "wrist_3")
+    np.testing.assert_allclose(c.upper, np.full(6, 2 * np.pi))
+    qs = np.vstack([np.zeros(6), np.full(6, 0.5), c.random_q(4, seed=7)])
+    for q in qs:
+        T = np.eye(4)
+        for i in range(6):
+            T = T @ ref.dh_standard(q[i], alpha[i], a[i], d[i])
+        np.testing.assert_allclose(np.asarray(jaxik.fk(c, q)), T, atol=1e-12)
+    # zero pose: x = a2 + a3, y = -(d4 + d6), z = d1 - d5; and not the UR5's
+    T0 = np.asarray(jaxik.fk(c, np.zeros(6)))
+    np.testing.assert_allclose(T0[:3, 3], [-0.8172, -0.2329, 0.0628], atol=1e-12)
+    assert not np.allclose(T0, np.asarray(jaxik.fk(jaxik.load_robot("ur5"), np.zeros(6))),
+                           atol=1e-3)
 
 
 def test_table_values_and_known_poses():

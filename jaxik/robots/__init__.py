@@ -19,7 +19,9 @@ from importlib import resources
 import numpy as np
 
 from .. import transforms as tf
-from ..chain import _ANGLE_UNITS, _LENGTH_UNITS, FIXED, REVOLUTE, Chain, JointSpec, dh_joint_specs
+from ..chain import Chain
+from ..dh import ANGLE_UNITS, LENGTH_UNITS, dh_joint_specs
+from ..joints import FIXED, REVOLUTE, JointSpec, nearest_first
 
 __all__ = ["load_robot", "robot_names", "robot_info"]
 
@@ -28,7 +30,7 @@ _ALIASES = {
     "pr2_arm": "pr2_right_arm", "pr2arm": "pr2_right_arm", "pr2_r_arm": "pr2_right_arm",
     "pr2_l_arm": "pr2_left_arm", "franka_panda": "panda", "fr3": "panda",
     "iiwa": "iiwa14", "kuka_iiwa14": "iiwa14", "lbr_iiwa_14": "iiwa14", "iiwa_14": "iiwa14",
-    "ur5e": "ur5", "exoskeleton": "exo",
+    "ur5_e": "ur5e", "ur-5e": "ur5e", "exoskeleton": "exo",
 }
 
 
@@ -40,11 +42,13 @@ def robot_names() -> list[str]:
 
 def _canonical(name: str) -> str:
     if not isinstance(name, str):
-        raise TypeError(f"robot name must be a string, got {type(name).__name__}")
+        raise ValueError(f"robot name must be a string, got {type(name).__name__} {name!r}")
     key = name.strip().lower()
     key = _ALIASES.get(key, key)
-    if key not in robot_names():
-        raise ValueError(f"unknown robot {name!r}; bundled robots: {robot_names()}")
+    names = robot_names()
+    if key not in names:
+        near = nearest_first(key, names + list(_ALIASES))[:3]
+        raise ValueError(f"unknown robot {name!r}; nearest: {near}; bundled robots: {names}")
     return key
 
 
@@ -73,7 +77,7 @@ def _pose(spec, ka: float, kl: float) -> np.ndarray:
 
 def _dh_parts(key: str):
     d = _data(key)
-    ka, kl = _ANGLE_UNITS[d["angle_unit"]], _LENGTH_UNITS[d["length_unit"]]
+    ka, kl = ANGLE_UNITS[d["angle_unit"]], LENGTH_UNITS[d["length_unit"]]
     specs = dh_joint_specs(d["rows"], convention=d["convention"], angle_unit=d["angle_unit"],
                            length_unit=d["length_unit"])
     return specs, _pose(d.get("base"), ka, kl), _pose(d.get("tool"), ka, kl)
@@ -81,7 +85,7 @@ def _dh_parts(key: str):
 
 def _assembly(key: str) -> Chain:
     d = _data(key)
-    ka, kl = _ANGLE_UNITS[d["angle_unit"]], _LENGTH_UNITS[d["length_unit"]]
+    ka, kl = ANGLE_UNITS[d["angle_unit"]], LENGTH_UNITS[d["length_unit"]]
     specs: list[JointSpec] = []
     index: dict[str, int] = {}
     for j in d["joints"]:
