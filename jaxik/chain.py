@@ -291,9 +291,13 @@ class Chain:
                   tip_link: str | None = None, *, name: str | None = None) -> "Chain":
         """Build the serial chain between ``base_link`` and ``tip_link`` of a URDF.
 
-        ``text_or_path``: URDF XML text or a path to a ``.urdf`` file. Default base: the root
-        link; default tip: the single leaf link (an error lists the leaves when there are
-        several). Revolute, continuous (unlimited), prismatic and fixed joints are supported.
+        ``text_or_path``: URDF XML text or a path to a ``.urdf`` file. Default tip: the single
+        leaf link below the base (an error lists the leaves when there are several); default
+        base: the root link above ``tip_link`` (or the single root of the file when no tip is
+        given). Revolute, continuous (unlimited), prismatic and fixed joints are supported on
+        the chain; parts of the file off the chain (floating joints, other roots, mimic
+        joints) do not matter. A ``<mimic>`` joint on the chain is refused with a
+        ``ValueError`` (see :mod:`jaxik.urdf`).
         """
         from .urdf import chain_from_urdf
 

@@ -127,3 +127,111 @@ def test_malformed_urdf_errors(text, kwargs, match):
 def test_urdf_tip_selection_on_tree():
     chain = jaxik.Chain.from_urdf(TWO_LEAVES, tip_link="r")
     assert chain.dof == 1 and chain.ee_names == ("r",)
+
+
+def _robot(*parts):
+    return '<robot name="t">' + "".join(parts) + "</robot>"
+
+
+def _links(*names):
+    return "".join(f'<link name="{n}"/>' for n in names)
+
+
+def _joint(name, parent, child, type_="revolute", extra='<limit lower="-1" upper="1"/>',
+           origin='<origin xyz="0.1 0 0"/>'):
+    return (f'<joint name="{name}" type="{type_}"><parent link="{parent}"/>'
+            f'<child link="{child}"/>{origin}<axis xyz="0 0 1"/>{extra}</joint>')
+
+
+ARM = _links("b", "l1", "l2") + _joint("j1", "b", "l1") + _joint("j2", "l1", "l2")
+
+
+def _planar_fk(q):
+    """Two z-revolute joints, each 0.1 m along x from the previous frame (numpy reference)."""
+    T = np.eye(4)
+    for v in q:
+        T = T @ ref.pose((0.1, 0, 0)) @ ref.pose(rpy_=(0, 0, v))
+    return T
+
+
+@pytest.mark.parametrize("extra", [
+    # a floating joint, a second root, a planar joint and a mimic joint off the chain
+    _links("world", "cam") + '<joint name="float" type="floating"><parent link="world"/>'
+                             '<child link="cam"/></joint>',
+    _links("other_root"),
+    _links("slide") + '<joint name="pl" type="planar"><parent link="l1"/><child link="slide"/></joint>',
+    _links("finger") + _joint("fj", "l2", "finger", extra='<limit lower="0" upper="1"/>'
+                                                          '<mimic joint="j2" multiplier="2"/>'),
+    # off the chain, malformed numbers do not matter either
+    _links("bad") + _joint("bj", "b", "bad", origin='<origin xyz="zero 0 0"/>'),
+    # a closed loop elsewhere in the file
+    _links("p", "q") + _joint("pq", "p", "q") + _joint("qp", "q", "p"),
+])
+def test_parts_off_the_chain_do_not_matter(extra):
+    chain = jaxik.Chain.from_urdf(_robot(ARM, extra), base_link="b", tip_link="l2")
+    assert chain.active_joint_names == ("j1", "j2")
+    q = np.array([0.3, -0.7])
+    np.testing.assert_allclose(np.asarray(jaxik.fk(chain, q)), _planar_fk(q), atol=1e-12)
+
+
+def test_default_base_is_the_root_above_the_tip():
+    text = _robot(ARM, _links("world", "cam"),
+                  '<joint name="float" type="floating"><parent link="world"/><child link="cam"/></joint>')
+    assert jaxik.Chain.from_urdf(text, tip_link="l2").active_joint_names == ("j1", "j2")
+    with pytest.raises(ValueError, match=r"2 root links \['b', 'world'\]"):
+        jaxik.Chain.from_urdf(text)
+    assert jaxik.Chain.from_urdf(text, base_link="b").ee_names == ("l2",)
+
+
+def test_mimic_joint_on_the_chain_is_refused_by_name():
+    text = _robot(_links("b", "l1", "l2"), _joint("j1", "b", "l1"),
+                  _joint("j2", "l1", "l2", extra='<limit lower="-1" upper="1"/>'
+                                                 '<mimic joint="j1" multiplier="-1" offset="0.5"/>'))
+    with pytest.raises(ValueError, match=r"joint 'j2' is a <mimic> joint \(follows 'j1' with "
+                                         r"multiplier -1, offset 0.5\)"):
+        jaxik.Chain.from_urdf(text)
+    # the part before the follower is usable
+    assert jaxik.Chain.from_urdf(text, tip_link="l1").active_joint_names == ("j1",)
+
+
+@pytest.mark.parametrize("text, kwargs, match", [
+    (_robot(_links("a", "b"), '<joint type="fixed"><parent link="a"/><child link="b"/></joint>'), {},
+     "<joint> number 1 has no name"),
+    (_robot(_links("a", "b"), '<joint name="j"><parent link="a"/><child link="b"/></joint>'), {},
+     "<joint name='j'> has no type"),
+    (_robot(_links("a", "b"), '<joint name="j" type="fixed"><child link="b"/></joint>'), {},
+     r"<joint name='j'> needs <parent link=...>"),
+    (_robot(_links("a", "b"), '<joint name="j" type="fixed"><parent link="a"/><child/></joint>'), {},
+     r"<joint name='j'> needs <child link=...>"),
+    (_robot('<link/>'), {}, "<link> number 1 has no name"),
+    (_robot(_links("a", "a")), {}, r"duplicate <link> names \['a'\]"),
+    (_robot(_links("a", "b", "c"), _joint("j", "a", "b"), _joint("j", "b", "c")), {},
+     "duplicate <joint name='j'>"),
+    (_robot(), {}, "no <link> elements"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b", extra='<limit lower="-1" upper="x"/>')), {},
+     r"<joint name='j'> <limit upper> must be 1 numbers"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b", extra='<limit lower="nan" upper="1"/>')), {},
+     r"<limit lower> must be 1 finite numbers"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b", origin='<origin rpy="0 0"/>')), {},
+     r"<joint name='j'> <origin rpy> must be 3"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b").replace('xyz="0 0 1"', 'xyz="0 0 0"')), {},
+     r"<axis xyz> must be non-zero"),
+    # a cycle through the chain, two parents of a chain link
+    (_robot(_links("a", "b", "c"), _joint("ab", "a", "b"), _joint("bc", "b", "c"), _joint("ca", "c", "a")),
+     {"tip_link": "c"}, "form a cycle"),
+    (_robot(_links("a", "b", "c"), _joint("ab", "a", "b"), _joint("cb", "c", "b")),
+     {"base_link": "a", "tip_link": "b"}, r"link 'b' on the chain has more than one parent joint \['ab', 'cb'\]"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b", type_="fixed")), {}, "only fixed joints"),
+    (_robot(_links("a", "b"), _joint("j", "a", "b")), {"tip_link": 3}, "unknown tip_link 3"),
+    (b"\x00\x01", {}, "does not exist"),
+    (42, {}, "URDF must be given as XML text"),
+])
+def test_malformed_urdf_names_the_element(text, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        jaxik.Chain.from_urdf(text, **kwargs)
+
+
+def test_urdf_limits_default_to_zero_as_the_spec_says():
+    text = _robot(_links("a", "b"), _joint("j", "a", "b", extra='<limit upper="0.5"/>'))
+    c = jaxik.Chain.from_urdf(text)
+    assert c.lower[0] == 0.0 and c.upper[0] == 0.5 and c.limited == (True,)
