@@ -1,5 +1,10 @@
 """The ``jaxik`` command line: ``jaxik robots``, ``jaxik fk``, ``jaxik solve``.
 
+``main`` is the console-script entry point (``jaxik = "jaxik.cli:main"``); ``python -m
+jaxik.cli`` runs it too. The subcommands live in :mod:`jaxik.cli.solve` (batch IK),
+:mod:`jaxik.cli.targets` (target file layouts) and :mod:`jaxik.cli.model` (``--robot`` /
+``--urdf``).
+
 The command line runs in float64 (it is an application, so it may choose the precision;
 the library itself never changes jax's global configuration).
 """
@@ -12,9 +17,14 @@ import sys
 
 import numpy as np
 
+from .model import add_model_args, load_model
+from .solve import add_solve_parser
+
+__all__ = ["main", "build_parser"]
+
 
 def _cmd_robots(args) -> int:
-    from .robots import robot_info, robot_names
+    from ..robots import robot_info, robot_names
 
     rows = [robot_info(n) for n in robot_names()]
     if args.json:
@@ -37,6 +47,8 @@ def _parse_q(text: str, dof: int, deg: bool, chain) -> np.ndarray:
         raise SystemExit(f"error: --q has {len(vals)} values but robot {chain.name!r} has {dof} joints "
                          f"({', '.join(chain.active_joint_names)})")
     q = np.asarray(vals, dtype=np.float64)
+    if not np.all(np.isfinite(q)):
+        raise SystemExit(f"error: --q values must be finite, got {text!r}")
     if deg:
         scale = np.array([np.pi / 180 if k == "revolute" else 1.0 for k in chain.active_kinds])
         q = q * scale
@@ -47,13 +59,8 @@ def _cmd_fk(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from .kinematics import fk
-    from .robots import load_robot
-
-    try:
-        chain = load_robot(args.robot)
-    except ValueError as exc:
-        raise SystemExit(f"error: {exc}")
+    from ..kinematics import fk
+    chain = load_model(args)
     if args.q is None:
         q = chain.midrange()
     else:
@@ -79,20 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("robots", help="list the bundled robots")
     r.add_argument("--json", action="store_true", help="machine-readable output")
     r.set_defaults(func=_cmd_robots)
-    f = sub.add_parser("fk", help="forward kinematics of a bundled robot")
-    f.add_argument("--robot", required=True, help="bundled robot name (see 'jaxik robots')")
+    f = sub.add_parser("fk", help="forward kinematics of a bundled robot or a URDF chain")
+    add_model_args(f)
     f.add_argument("--q", help="joint values, space or comma separated (default: mid-range)")
     f.add_argument("--deg", action="store_true", help="revolute values in --q are degrees")
     f.add_argument("--ee", default=0, help="end-effector index or name (trees)")
     f.add_argument("--json", action="store_true", help="machine-readable output")
     f.set_defaults(func=_cmd_fk)
-    import importlib.util
-
-    if (importlib.util.find_spec("jaxik.solvers") is not None
-            and importlib.util.find_spec("jaxik.solvers.cli") is not None):
-        from .solvers.cli import add_solve_parser
-
-        add_solve_parser(sub)
+    add_solve_parser(sub)
     return p
 
 

@@ -1,0 +1,137 @@
+"""Target pose files of ``jaxik solve --targets``: CSV, NPZ and NPY layouts.
+
+:data:`FORMATS` is the text that ``jaxik solve --help`` prints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FORMATS", "load_targets", "quat_to_matrix"]
+
+FORMATS = """\
+target files (--targets FILE):
+  .csv / .txt  one pose per line, values separated by commas (or semicolons), an optional
+               header line; either 16 columns, the row-major 4x4 pose
+                 r11,r12,r13,x, r21,r22,r23,y, r31,r32,r33,z, 0,0,0,1
+               or 7 columns, position and unit quaternion (scalar first)
+                 x,y,z,qw,qx,qy,qz
+  .npz         an array named T, poses or targets (or the file's only array)
+  .npy         a single array
+  arrays (npz/npy) have shape (N, 4, 4), (N, 16) or (N, 7) as above. Metres and the robot's
+  base frame. Rotations written with a few decimals are fine: rotations within 1e-4 of
+  orthonormal are re-orthonormalised by the solver; quaternions are normalised.
+
+output files (--out FILE):
+  .csv  one row per target: target, success, status (a name: success, max_iterations,
+        out_of_range, numerical_failure, invalid_target), pos_err (m), rot_err (rad),
+        iterations, trial, n_trials, stage, reached, in_range, residual_norm, then q_<joint>
+        for every joint (rad / m)
+  .npz  the same columns as arrays, plus q (N, dof), joint_names and the targets T (N, 4, 4)
+"""
+
+
+def quat_to_matrix(xyz_wxyz) -> np.ndarray:
+    """(N, 7) rows ``x y z qw qx qy qz`` -> (N, 4, 4) poses (quaternion normalised)."""
+    A = np.asarray(xyz_wxyz, dtype=np.float64)
+    if A.ndim != 2 or A.shape[1] != 7:
+        raise ValueError(f"quaternion rows must have shape (N, 7), got {A.shape}")
+    p, qv = A[:, :3], A[:, 3:]
+    n = np.linalg.norm(qv, axis=1, keepdims=True)
+    if np.any(~(n >= 1e-9)):
+        i = int(np.argmax(~(n[:, 0] >= 1e-9)))
+        raise ValueError(f"row {i + 1}: the quaternion has zero or non-finite norm")
+    w, x, y, z = (qv / n).T
+    R = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+    T = np.zeros((len(p), 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = p
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def _rows_to_poses(A: np.ndarray, what: str) -> np.ndarray:
+    if A.dtype.kind not in "fiu":
+        raise ValueError(f"{what}: expected numbers, got an array of dtype {A.dtype}")
+    A = A.astype(np.float64)
+    if A.shape[:1] == (0,):
+        raise ValueError(f"{what}: no target poses")
+    if A.ndim == 3 and A.shape[1:] == (4, 4):
+        T = A
+    elif A.ndim == 2 and A.shape[1] == 16:
+        T = A.reshape(-1, 4, 4)
+    elif A.ndim == 2 and A.shape[1] == 7:
+        bad = np.nonzero(~np.all(np.isfinite(A), axis=1))[0]
+        if bad.size:
+            raise ValueError(f"{what}: row {bad[0] + 1} has non-finite values")
+        return quat_to_matrix(A)
+    else:
+        raise ValueError(f"{what}: expected (N, 4, 4) poses or rows of 16 (row-major 4x4) or 7 "
+                         f"(x y z qw qx qy qz) values, got an array of shape {A.shape}")
+    bad = np.nonzero(~np.all(np.isfinite(T), axis=(1, 2)))[0]
+    if bad.size:
+        raise ValueError(f"{what}: pose {bad[0] + 1} has non-finite values")
+    bad = np.nonzero(np.max(np.abs(T[:, 3] - [0, 0, 0, 1]), axis=1) > 1e-6)[0]
+    if bad.size:
+        raise ValueError(f"{what}: pose {bad[0] + 1}: the last row of a 4x4 pose must be "
+                         f"0 0 0 1, got {T[bad[0], 3].tolist()}")
+    return T
+
+
+def _read_csv(path: str) -> np.ndarray:
+    with open(path, encoding="utf-8") as f:
+        lines = [(i + 1, ln) for i, ln in enumerate(f.read().splitlines()) if ln.strip()]
+    if lines and any(c.isalpha() for c in lines[0][1].lower().replace("e", "")
+                     .replace("nan", "").replace("inf", "")):
+        lines = lines[1:]  # header
+    rows = []
+    for lineno, ln in lines:
+        try:
+            rows.append([float(v) for v in ln.replace(";", ",").split(",")])
+        except ValueError:
+            raise ValueError(f"{path}: line {lineno} is not a row of numbers: "
+                             f"{ln[:60]!r}") from None
+    if not rows:
+        raise ValueError(f"{path}: no target rows")
+    widths = sorted({len(r) for r in rows})
+    if len(widths) != 1:
+        raise ValueError(f"{path}: rows have different numbers of columns {widths}")
+    return np.asarray(rows)
+
+
+def _np_load(path: str):
+    import zipfile
+
+    try:
+        return np.load(path, allow_pickle=False)
+    except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ValueError(f"{path}: not a readable numpy file ({exc})") from None
+
+
+def load_targets(path: str) -> np.ndarray:
+    """Read target poses ``(N, 4, 4)`` (float64) from a CSV / NPZ / NPY file (see
+    :data:`FORMATS`); a malformed file is a ``ValueError`` naming the file and the row."""
+    low = str(path).lower()
+    try:
+        if low.endswith(".npz"):
+            z = _np_load(path)
+            if not hasattr(z, "files"):
+                raise ValueError(f"{path}: not an npz archive (a .npy file renamed?)")
+            with z:
+                keys = [k for k in ("T", "poses", "targets") if k in z.files]
+                if not keys and len(z.files) != 1:
+                    raise ValueError(f"{path}: npz must hold an array named T, poses or "
+                                     f"targets (or a single array); found {z.files}")
+                A = z[keys[0] if keys else z.files[0]]
+        elif low.endswith(".npy"):
+            A = _np_load(path)
+        elif low.endswith(".csv") or low.endswith(".txt"):
+            A = _read_csv(path)
+        else:
+            raise ValueError(f"{path}: unknown file type (use .csv, .txt, .npz or .npy)")
+    except (OSError, UnicodeDecodeError, EOFError) as exc:
+        raise ValueError(f"cannot read {path}: {exc}") from None
+    return _rows_to_poses(np.asarray(A), str(path))
