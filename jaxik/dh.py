@@ -157,6 +157,9 @@ def dh_joint_specs(rows, *, convention: str, angle_unit: str, length_unit: str,
             if lo > hi:
                 raise ValueError(f"{where}: lower limit {r.get('lower')!r} is greater than upper "
                                  f"limit {r.get('upper')!r}")
+            if lo == np.inf or hi == -np.inf:
+                raise ValueError(f"{where}: limits [{r.get('lower')!r}, {r.get('upper')!r}] leave "
+                                 f"no value")
         if conv == "standard":
             pre = np.eye(4)
             post = tf.rot_z(theta) @ tf.trans(0, 0, d) @ tf.trans(a, 0, 0) @ tf.rot_x(alpha)
