@@ -1,26 +1,41 @@
 """Solver configuration: static algorithm choices plus array hyperparameters.
 
 :class:`SolverConfig` is a pytree. Its *static* fields (method, damping mode, joint-limit
-handling, metric key, criterion ...) decide which computation is traced and are part of the
-jit cache key; its *array* fields (maximum number of iterations, step size, damping factor
-and gain, tolerances, objective gains ...) are leaves, so changing them never recompiles.
+handling, criterion ...) decide which computation is traced and are part of the jit cache key;
+its *data* fields (maximum number of iterations, step size, damping factor and gain,
+tolerances, objective gains, and the metric, itself a pytree whose arrays such as the weights
+of :class:`jaxik.metrics.Weighted` are leaves) never recompile when their values change.
 
 Configs are built as typed objects (``SolverConfig(method="dls", damping="adaptive",
 joint_limits="vjm_trig")``) or from the thesis's test keys with :func:`parse_config`, e.g.
-``parse_config("DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60")`` (thesis chapter 6 naming).
+``parse_config("DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60")`` (the key language is
+:mod:`jaxik.solvers.tokens`); :meth:`SolverConfig.to_key` gives a config's canonical key back,
+and a typed config and its key build the same solver.
+
+Numeric hyperparameters are checked when the config is built (:mod:`jaxik.solvers.validation`)
+if they are concrete; under a caller's ``jit`` (traced values) nothing is checked.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from .. import metrics as _metrics
+from . import tokens as _tokens
+from .choices import (CRITERIA, CRITERION_ALIASES, DAMPING_ALIASES, DAMPINGS,
+                      JACOBIAN_METHODS, JOINT_LIMIT_ALIASES, JOINT_LIMITS, METHOD_ALIASES,
+                      METHODS, OPTIMIZATION_METHODS, PROJECTOR_ALIASES, PROJECTORS, STEP_RULES,
+                      USES_DAMPING, WEIGHTING_ALIASES, WEIGHTINGS, default_damping,
+                      default_in_range, default_reject_divergent, normalize_choice)
+from .redundancy import JointMidrange, ZghalCost
+from .validation import check_hyperparameters
 
 __all__ = [
     "SolverConfig",
@@ -36,34 +51,59 @@ __all__ = [
     "OPTIMIZATION_METHODS",
 ]
 
-#: update rules: Jacobian transpose (eq. 2.8), inverse (3.9), pseudo-inverse (3.22), damped
-#: least squares (3.27-3.28), selectively damped least squares (Buss & Kim), Halley's method,
-#: Newton's method on g = |e|^2 with the exact Hessian (2.0.8, eq. 3.3), optax L-BFGS / Adam.
-METHODS = ("jt", "ji", "jpi", "dls", "sdls", "halley", "newton", "lbfgs", "adam")
-JACOBIAN_METHODS = ("jt", "ji", "jpi", "dls", "sdls", "halley")
-OPTIMIZATION_METHODS = ("newton", "lbfgs", "adam")
-#: damping of the least-squares inverse: none (pseudo-inverse), constant (DLS-CDF, eq. 3.27),
-#: adaptive (DLS-ADF, 3.2.1.1: divide/multiply by a gain on convergence/divergence, divergent
-#: steps rejected), manipulability (eq. 3.29).
-DAMPINGS = ("none", "constant", "adaptive", "manipulability")
-#: joint-limit handling: none, gradient projection of the mid-range cost (3.3.1.2), virtual
-#: joint-space mapping linear / trigonometric (3.3.3, eq. 3.49 / 3.50), clamping to the range.
-JOINT_LIMITS = ("none", "gpm", "vjm_linear", "vjm_trig", "clamp")
-#: null-space projector of the self-motion term: I - J^+ J (eq. 3.34, 3.40) or the DLS form
-#: I - J^* J of Chiaverini (eq. 3.41).
-PROJECTORS = ("pinv", "dls")
-#: joint weighting of the inverse: none, or the gradient-weighted pseudo-inverse (3.3.2).
-WEIGHTINGS = ("none", "gwpi")
-#: step size: constant k (eq. 3.7, 3.22) or the minimiser of the linearised residual
-#: |e + k J dq|^2 along the direction (useful for the Jacobian transpose).
-STEP_RULES = ("constant", "optimal")
-
-_METHOD_DEFAULT_DAMPING = {"dls": "adaptive", "newton": "adaptive"}
-_USES_DAMPING = ("jpi", "dls", "halley", "newton")
+_DEFAULT_METRIC = "DiCaCo+AxInPr(ijk)"
 
 
 def _static(default):
     return field(default=default, metadata=dict(static=True))
+
+
+class CallableMetric:
+    """A user's metric callable that is not a pytree (a function or object with ``.size``),
+    held as static structure: hashed and compared by identity, so a new callable compiles
+    anew. Other attributes (``constrains``, ``key``, ...) are those of the callable."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, T_actual, T_target):
+        return self.fn(T_actual, T_target)
+
+    def __getattr__(self, name):
+        if name == "fn":
+            raise AttributeError(name)
+        return getattr(self.fn, name)
+
+    def __eq__(self, other):
+        return isinstance(other, CallableMetric) and other.fn is self.fn
+
+    def __hash__(self):
+        return hash(id(self.fn))
+
+    def __repr__(self):
+        return f"CallableMetric({self.fn!r})"
+
+
+jax.tree_util.register_static(CallableMetric)
+
+
+def _metric_value(m):
+    """The metric as held by a config: a key string goes through the key language's metric
+    rule (:func:`jaxik.solvers.tokens.metric_from_text`: a key with no position part means
+    ``DiCaCo+<key>``), a jaxik metric is kept, a non-pytree callable is wrapped in
+    :class:`CallableMetric`. Anything else that jax puts there while rebuilding the pytree
+    (placeholders) is kept as is."""
+    if isinstance(m, str):
+        return _tokens.metric_from_text(m)
+    if isinstance(m, (_metrics.Metric, CallableMetric)):
+        return m
+    if isinstance(m, (bool, int, float, complex, list, tuple, dict)):
+        raise ValueError(f"metric must be a metric key string or a metric object, got {m!r}")
+    if callable(m) and jax.tree_util.treedef_is_leaf(jax.tree_util.tree_structure(m)):
+        if not hasattr(m, "size"):
+            raise ValueError("a metric object must declare its residual size as `.size`")
+        return CallableMetric(m)
+    return m
 
 
 @dataclass(frozen=True)
@@ -74,31 +114,45 @@ class SolverConfig:
     --------------
     method: one of :data:`METHODS` (default ``"dls"``).
     damping: one of :data:`DAMPINGS`, or None for the method's default (``"adaptive"`` for
-        dls and newton, ``"none"`` otherwise). Only jpi/dls/halley/newton use damping.
-    joint_limits: one of :data:`JOINT_LIMITS` (default ``"vjm_trig"``).
+        dls and newton, ``"none"`` otherwise); the method's default given by name is stored as
+        None, so ``SolverConfig(method="dls")``, ``damping="adaptive"`` and the keys ``DLS`` and
+        ``DLS(ADF)`` are one config. Only jpi/dls/halley/newton use damping.
+    joint_limits: one of :data:`JOINT_LIMITS` (default ``"vjm_trig"``); ``"GPM*"`` is ``"gpm"``
+        with ``require_in_range=False``.
     require_in_range: whether success also needs every limited joint in range. None: True
-        except for ``joint_limits="none"``; ``False`` with ``"gpm"`` is the thesis's GPM*
-        (stop as soon as the pose is reached), ``True`` is GPM (keep iterating until the joints
-        are also in range).
+        except for ``joint_limits="none"`` without GWPI; ``False`` with ``"gpm"`` is the
+        thesis's GPM* (stop as soon as the pose is reached), ``True`` is GPM (keep iterating
+        until the joints are also in range). A value equal to the default is stored as None.
     projector: null-space projector, :data:`PROJECTORS`.
     weighting: :data:`WEIGHTINGS`; ``"gwpi"`` weights joints by the gradient of
         ``weight_cost`` (default Zghal's cost, eq. 3.37).
     step_rule: :data:`STEP_RULES`.
-    metric: residual key understood by ``jaxik.metrics.get`` or a metric object.
     criterion: ``"thesis"`` (6.1.10, per coordinate / per axis) or ``"geodesic"``.
     ee: end-effector index.
     lbfgs_memory: memory size of ``optax.lbfgs``.
     reject_divergent: reject steps that increase the residual (see :attr:`accepts_steps`).
 
+    Metric (a pytree child)
+    -----------------------
+    metric: a key understood by :func:`jaxik.metrics.get` or a metric object. A key is resolved
+        when the config is built and ``cfg.metric`` is always the metric object; a key with no
+        position part is the orientation part of a pose task (``"AxInPr(ijk)"`` means
+        ``DiCaCo+AxInPr(ijk)``, here as in thesis keys, ``replace`` and overrides); pass a
+        metric object (``jaxik.metrics.get("AxInPr(ijk)")``) for an orientation-only task.
+        The metric's arrays (the weights of :class:`jaxik.metrics.Weighted`) are leaves of the
+        config: new weights of the same shape never recompile.
+
     Array hyperparameters
     ---------------------
-    max_iters (MNI, 6.1.9), step_size (k, eq. 3.7), damping_factor (lambda or lambda_0),
-    damping_gain (G, 3.2.1.1), damping_min / damping_max (bounds of the adaptive factor),
-    manip_threshold (mu_0 of eq. 3.29), pos_tol (m), rot_tol (rad), stiffness (K of the
-    Jacobian transpose, scalar or one weight per residual row), max_step (largest joint change
-    per iteration, inf = none), gpm_gain (gain of the implicit mid-range objective of
-    ``joint_limits="gpm"``), learning_rate (Adam), sdls_gamma_max (SDLS clamp), objectives
-    (tuple of :mod:`jaxik.solvers.redundancy` objectives), weight_cost (GWPI cost).
+    max_iters (MNI, 6.1.9, a whole number >= 0), step_size (k, eq. 3.7), damping_factor
+    (lambda or lambda_0), damping_gain (G > 1, 3.2.1.1), damping_min / damping_max (bounds of
+    the adaptive factor), manip_threshold (mu_0 of eq. 3.29), pos_tol (m), rot_tol (rad),
+    stiffness (K of the Jacobian transpose, scalar or one weight per residual row), max_step
+    (largest joint change per iteration, inf = none), gpm_gain (gain of the implicit mid-range
+    objective of ``joint_limits="gpm"``), learning_rate (Adam), sdls_gamma_max (SDLS clamp),
+    objectives (tuple of :mod:`jaxik.solvers.redundancy` objectives), weight_cost (GWPI cost).
+    Concrete values out of range raise ``ValueError`` naming the field
+    (:func:`jaxik.solvers.validation.check_hyperparameters`); traced values are not checked.
     """
 
     # ---- arrays (pytree leaves)
@@ -118,6 +172,7 @@ class SolverConfig:
     sdls_gamma_max: Any = math.pi / 4
     objectives: tuple = ()
     weight_cost: Any = None
+    metric: Any = _DEFAULT_METRIC
     # ---- static choices
     method: str = _static("dls")
     damping: Any = _static(None)
@@ -126,41 +181,63 @@ class SolverConfig:
     projector: str = _static("pinv")
     weighting: str = _static("none")
     step_rule: str = _static("constant")
-    metric: Any = _static("DiCaCo+AxInPr(ijk)")
     criterion: str = _static("thesis")
     ee: int = _static(0)
     lbfgs_memory: int = _static(10)
     reject_divergent: Any = _static(None)
 
     def __post_init__(self):
-        # normalise the static choices only (this also runs when jax rebuilds the pytree
-        # with tracers or placeholders as leaves, so array fields are never touched here)
+        # this also runs when jax rebuilds the pytree with tracers or placeholders as
+        # leaves: only static choices are normalised, and only concrete numbers are checked
         s = object.__setattr__
-        s(self, "method", _norm(self.method, _METHOD_ALIASES, METHODS, "method"))
+        method = normalize_choice(self.method, METHOD_ALIASES, METHODS, "method")
+        s(self, "method", method)
         if self.damping is not None:
-            s(self, "damping", _norm(self.damping, _DAMPING_ALIASES, DAMPINGS, "damping"))
-        s(self, "joint_limits", _norm(self.joint_limits, _JL_ALIASES, JOINT_LIMITS,
-                                      "joint_limits"))
-        s(self, "projector", _norm(self.projector, _PROJ_ALIASES, PROJECTORS, "projector"))
-        s(self, "weighting", _norm(self.weighting, {"gwp": "gwpi"}, WEIGHTINGS, "weighting"))
-        s(self, "step_rule", _norm(self.step_rule, {}, STEP_RULES, "step_rule"))
-        s(self, "criterion", _norm(self.criterion, {"strict": "geodesic"}, ("thesis", "geodesic"),
-                                   "criterion"))
+            d = normalize_choice(self.damping, DAMPING_ALIASES, DAMPINGS, "damping")
+            s(self, "damping", None if d == default_damping(method) else d)
+        gpm_star = isinstance(self.joint_limits, str) and \
+            self.joint_limits.strip().upper() == "GPM*"
+        s(self, "joint_limits", normalize_choice(self.joint_limits, JOINT_LIMIT_ALIASES,
+                                                 JOINT_LIMITS, "joint_limits"))
+        s(self, "projector", normalize_choice(self.projector, PROJECTOR_ALIASES, PROJECTORS,
+                                              "projector"))
+        s(self, "weighting", normalize_choice(self.weighting, WEIGHTING_ALIASES, WEIGHTINGS,
+                                              "weighting"))
+        s(self, "step_rule", normalize_choice(self.step_rule, {}, STEP_RULES, "step_rule"))
+        s(self, "criterion", normalize_choice(self.criterion, CRITERION_ALIASES, CRITERIA,
+                                              "criterion"))
+        rir = self.require_in_range
+        if rir is None and gpm_star:
+            rir = False
+        if rir is not None:
+            rir = bool(rir)
+            if rir == default_in_range(self.joint_limits, self.weighting):
+                rir = None
+        s(self, "require_in_range", rir)
+        rd = self.reject_divergent
+        if rd is not None:
+            rd = bool(rd)
+            if rd == default_reject_divergent(method):
+                rd = None
+        s(self, "reject_divergent", rd)
         if isinstance(self.objectives, list):
             s(self, "objectives", tuple(self.objectives))
+        s(self, "metric", _metric_value(self.metric))
+        check_hyperparameters(self)
 
     # ------------------------------------------------------------------ derived
     @property
     def effective_damping(self) -> str:
+        """The damping used: ``damping``, or the method's default when None."""
         if self.damping is not None:
             return self.damping
-        return _METHOD_DEFAULT_DAMPING.get(self.method, "none")
+        return default_damping(self.method)
 
     @property
     def in_range_required(self) -> bool:
         if self.require_in_range is not None:
             return bool(self.require_in_range)
-        return self.joint_limits != "none" or self.weighting == "gwpi"
+        return default_in_range(self.joint_limits, self.weighting)
 
     @property
     def joint_map(self) -> str:
@@ -175,15 +252,13 @@ class SolverConfig:
         variant, a monotone Levenberg-Marquardt scheme, which on PA10 with VJM(TM) gets
         caught in local minima far more often (72% vs 91% success, measured)."""
         if self.reject_divergent is None:
-            return self.method == "newton"
+            return default_reject_divergent(self.method)
         return bool(self.reject_divergent)
 
     @property
     def all_objectives(self) -> tuple:
         objs = tuple(self.objectives)
         if self.joint_limits == "gpm":
-            from .redundancy import JointMidrange
-
             objs = (JointMidrange(gain=self.gpm_gain),) + objs
         return objs
 
@@ -191,38 +266,25 @@ class SolverConfig:
     def gwpi_cost(self):
         if self.weight_cost is not None:
             return self.weight_cost
-        from .redundancy import ZghalCost
-
         return ZghalCost()
 
     def replace(self, **changes) -> "SolverConfig":
-        """A copy with fields replaced (thesis-style strings accepted for the choices)."""
+        """A copy with fields replaced (thesis-style strings accepted for the choices, metric
+        keys as in the constructor). Unknown field names raise ``ValueError``."""
+        _check_names(changes)
         return dataclasses.replace(self, **changes)
+
+    def to_key(self) -> str:
+        """The canonical thesis key of this config (:func:`jaxik.solvers.tokens.render`):
+        ``parse_config(cfg.to_key()) == cfg``. Raises ``ValueError`` naming a field that no
+        token expresses (objectives, a metric object without a key, ...)."""
+        return _tokens.render(self, strict=True)
 
     @property
     def name(self) -> str:
-        """A thesis-style key describing this configuration."""
-        alg = {"jt": "JT", "ji": "JI", "jpi": "JPI", "sdls": "SDLS", "lbfgs": "LBFGS",
-               "adam": "ADAM"}.get(self.method)
-        if alg is None:
-            d = {"none": "", "constant": "(CDF)", "adaptive": "(ADF)",
-                 "manipulability": "(MAF)"}[self.effective_damping]
-            alg = {"dls": "DLS", "halley": "HALLEY", "newton": "NEWTON"}[self.method] + d
-        jl = {"none": "NM", "gpm": "GPM" if self.in_range_required else "GPM*",
-              "vjm_linear": "VJM(LM)", "vjm_trig": "VJM(TM)", "clamp": "CLAMP"}[self.joint_limits]
-        parts = [alg, jl]
-        if self.weighting == "gwpi":
-            parts.append("GWPI")
-        if self.projector == "dls":
-            parts.append("CHIAVERINI")
-        metric = self.metric if isinstance(self.metric, str) else getattr(
-            self.metric, "name", type(self.metric).__name__)
-        parts.append(str(metric))
-        try:
-            parts.append(f"MNI{int(self.max_iters)}")
-        except Exception:  # traced
-            pass
-        return "-".join(parts)
+        """A thesis-style key describing this configuration: :meth:`to_key` where the config
+        has one, otherwise the key of the fields tokens express (never raises)."""
+        return _tokens.render(self, strict=False)
 
     # ------------------------------------------------------------------ validation
     def validate(self, chain, metric_size: int) -> None:
@@ -233,10 +295,10 @@ class SolverConfig:
                 f"config: the Jacobian inverse (JI, eq. 3.9) needs a square error Jacobian, but "
                 f"the metric {self.metric!r} has {metric_size} rows and chain {chain.name!r} "
                 f"has {n} joints; use JPI or DLS")
-        if self.damping is not None and self.method not in _USES_DAMPING \
+        if self.damping is not None and self.method not in USES_DAMPING \
                 and self.damping != "none":
             raise ValueError(f"config: damping={self.damping!r} does not apply to method "
-                             f"{self.method!r} (only {_USES_DAMPING})")
+                             f"{self.method!r} (only {USES_DAMPING})")
         if self.method in OPTIMIZATION_METHODS:
             if self.joint_limits == "gpm" or self.weighting == "gwpi":
                 raise ValueError(
@@ -253,171 +315,68 @@ class SolverConfig:
         if self.ee < 0 or self.ee >= chain.n_ee:
             raise ValueError(f"config: end-effector index {self.ee} out of range for chain "
                              f"{chain.name!r} with {chain.n_ee} end-effector(s)")
-        try:
-            mni = int(self.max_iters)
-        except Exception:
-            mni = None
-        if mni is not None and mni < 0:
-            raise ValueError(f"config: max_iters must be >= 0, got {mni}")
+        check_hyperparameters(self)
 
     def cast(self, dtype) -> "SolverConfig":
-        """All array leaves as jax arrays of ``dtype`` (``max_iters`` as int32), so that
-        repeated calls with new values hit the same compiled code."""
+        """All array leaves as jax arrays of ``dtype`` (``max_iters`` as int32), the metric's
+        floating-point leaves (weights) included, so that repeated calls with new values hit
+        the same compiled code."""
         def conv(x):
-            if x is None:
-                return None
             a = jnp.asarray(x)
             if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer) \
                     or a.dtype == jnp.bool_:
                 return a.astype(dtype)
             return a
-        rest = jax.tree_util.tree_map(conv, dataclasses.replace(self, max_iters=0))
-        return dataclasses.replace(rest, max_iters=jnp.asarray(self.max_iters, jnp.int32))
+
+        def conv_metric(x):
+            a = jnp.asarray(x)
+            return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
+
+        changes = {name: jax.tree_util.tree_map(conv, getattr(self, name))
+                   for name in _DATA if name not in ("max_iters", "metric")}
+        return dataclasses.replace(
+            self, max_iters=jnp.asarray(self.max_iters, jnp.int32),
+            metric=jax.tree_util.tree_map(conv_metric, self.metric), **changes)
 
 
+_FIELDS = [f.name for f in dataclasses.fields(SolverConfig)]
 _DATA = [f.name for f in dataclasses.fields(SolverConfig) if not f.metadata.get("static")]
 _META = [f.name for f in dataclasses.fields(SolverConfig) if f.metadata.get("static")]
 jax.tree_util.register_dataclass(SolverConfig, data_fields=_DATA, meta_fields=_META)
 
 
-# ---------------------------------------------------------------------- names
-_METHOD_ALIASES = {"jacobian_transpose": "jt", "transpose": "jt", "gradient_descent": "jt",
-                   "jacobian_inverse": "ji", "inverse": "ji", "pinv": "jpi",
-                   "pseudo_inverse": "jpi", "pseudoinverse": "jpi",
-                   "damped_least_squares": "dls", "levenberg_marquardt": "dls",
-                   "selectively_damped_least_squares": "sdls", "hessian": "newton",
-                   "hessian_newton": "newton", "l-bfgs": "lbfgs", "l_bfgs": "lbfgs"}
-_DAMPING_ALIASES = {"cdf": "constant", "adf": "adaptive", "maf": "manipulability",
-                    "madf": "manipulability", "manip": "manipulability"}
-_JL_ALIASES = {"nm": "none", "no": "none", "off": "none", "vjm(lm)": "vjm_linear",
-               "vjm(tm)": "vjm_trig", "vjm-lm": "vjm_linear", "vjm-tm": "vjm_trig",
-               "linear": "vjm_linear", "trig": "vjm_trig", "trigonometric": "vjm_trig",
-               "vjm": "vjm_trig", "gpm*": "gpm", "clip": "clamp"}
-_PROJ_ALIASES = {"chiaverini": "dls", "liegeois": "pinv", "pseudo_inverse": "pinv"}
-
-
-def _norm(value, aliases, allowed, what):
-    if not isinstance(value, str):
-        raise ValueError(f"{what} must be a string, got {value!r}")
-    v = value.strip().lower()
-    v = aliases.get(v, v)
-    if v not in allowed:
-        raise ValueError(f"{what} must be one of {list(allowed)} (or a thesis alias), got "
-                         f"{value!r}")
-    return v
-
-
-def _split_key(key: str) -> list[str]:
-    """Split a thesis key on '-' outside parentheses."""
-    out, depth, cur = [], 0, ""
-    for ch in key:
-        if ch == "(":
-            depth += 1
-        elif ch == ")":
-            depth -= 1
-        if ch == "-" and depth == 0:
-            out.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    out.append(cur)
-    return [t.strip() for t in out if t.strip()]
-
-
-_ALG = re.compile(r"(?i)^(JT|JI|JPI|DLS|SDLS|HALLEY|NEWTON|HBN|LBFGS|ADAM)(?:\((CDF|ADF|MAF|MADF)\))?$")
-_NUM = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
+def _check_names(kw: dict) -> None:
+    for name in kw:
+        if name not in _FIELDS:
+            close = difflib.get_close_matches(name, _FIELDS, n=3, cutoff=0.5)
+            hint = f"; did you mean {close}?" if close else ""
+            raise ValueError(f"config: unknown field {name!r}{hint} (fields: {_FIELDS})")
 
 
 def parse_config(key: str | None = None, **overrides) -> SolverConfig:
     """Build a :class:`SolverConfig` from a thesis-style key plus keyword overrides.
 
-    The key is a '-'-separated list of tokens (order free, case-insensitive):
-
-    * algorithm: ``JT``, ``JI``, ``JPI``, ``DLS`` / ``DLS(CDF)`` (constant damping),
-      ``DLS(ADF)``, ``DLS(MAF)`` (eq. 3.29), ``SDLS``, ``HALLEY`` (optionally with a damping
-      suffix), ``NEWTON``, ``LBFGS``, ``ADAM``;
-    * joint limits: ``NM`` (none), ``GPM``, ``GPM*``, ``VJM(LM)``, ``VJM(TM)``, ``CLAMP``,
-      ``GWPI`` (weighted pseudo-inverse), ``CHIAVERINI`` (DLS null-space projector);
-    * ``MNI60`` (maximum iterations), ``DF0.4`` (initial/constant damping factor), ``G2``
-      (damping gain), ``K0.5`` (step size), ``STRICT`` (geodesic 1e-6 m / 1e-6 rad), ``THESIS``;
-    * anything else is the metric key; an orientation key alone (``AxInPr(ijk)``) means
-      ``DiCaCo+AxInPr(ijk)``, as in the thesis's test keys where DiCaCo is the position metric.
-    """
-    kw: dict[str, Any] = {}
-    if key:
-        if not isinstance(key, str):
-            raise ValueError(f"config key must be a string, got {key!r}")
-        for tok in _split_key(key):
-            t = tok.upper()
-            m = _ALG.match(tok)
-            if m:
-                alg = m.group(1).lower()
-                alg = "newton" if alg == "hbn" else alg
-                kw["method"] = alg
-                suf = (m.group(2) or "").lower()
-                if alg == "dls":
-                    kw["damping"] = _DAMPING_ALIASES.get(suf, "constant")
-                elif suf:
-                    kw["damping"] = _DAMPING_ALIASES[suf]
-                continue
-            if t in ("GPM", "GPM*"):
-                kw["joint_limits"] = "gpm"
-                kw["require_in_range"] = t == "GPM"
-                continue
-            if t in ("VJM(LM)", "VJM(TM)", "NM", "CLAMP", "NONE"):
-                kw["joint_limits"] = _JL_ALIASES.get(t.lower(), t.lower())
-                continue
-            if t in ("GWPI", "GWPI(DLS)"):
-                kw["weighting"] = "gwpi"
-                continue
-            if t in ("CHIAVERINI", "CHI"):
-                kw["projector"] = "dls"
-                continue
-            if t == "STRICT":
-                kw.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
-                continue
-            if t == "THESIS":
-                kw.update(criterion="thesis", pos_tol=0.01, rot_tol=math.radians(1.0))
-                continue
-            mm = re.fullmatch(r"(?i)MNI(\d+)", tok)
-            if mm:
-                kw["max_iters"] = int(mm.group(1))
-                continue
-            mm = re.fullmatch(r"(?i)(DF|IDF|G|DFG|K)" + _NUM, tok)
-            if mm:
-                name = {"DF": "damping_factor", "IDF": "damping_factor", "G": "damping_gain",
-                        "DFG": "damping_gain", "K": "step_size"}[mm.group(1).upper()]
-                kw[name] = float(mm.group(2))
-                continue
-            kw["metric"] = _metric_key(tok)
-    kw.update(overrides)
-    if "metric" in kw and isinstance(kw["metric"], str):
-        kw["metric"] = _metric_key(kw["metric"])
-    if isinstance(kw.get("joint_limits"), str) and kw["joint_limits"].strip().upper() == "GPM*":
-        kw.setdefault("require_in_range", False)
-    return SolverConfig(**kw)
-
-
-def _metric_key(tok: str) -> str:
-    t = tok.strip()
-    low = t.lower()
-    if "+" in t or low.startswith(("dicaco", "eucdis", "eudi", "pos")):
-        return t
-    return "DiCaCo+" + t
+    The key is a '-'-separated list of tokens in any order (see :mod:`jaxik.solvers.tokens`
+    for the table), e.g. ``"DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60"``: algorithm (``DLS`` alone
+    is ``DLS(ADF)``, the typed default; ``DLS(CDF)`` is constant damping), joint limits,
+    ``GWPI``, ``CHIAVERINI``, the criterion (``THESIS``, ``STRICT``, ``GEODESIC``), numbers
+    (``MNI60``, ``K0.5``, ``DF0.4``, ``G2``, ``PTOL0.005``, ``RTOL0.01``) and one metric key
+    (with no position part it means ``DiCaCo+<key>``). Unknown tokens raise ``ValueError``
+    listing the nearest valid ones; two tokens setting one field differently raise naming
+    both. Keyword overrides replace what the key sets."""
+    fields = {} if key is None or key == "" else _tokens.parse_key(key)
+    _check_names(overrides)
+    fields.update(overrides)
+    return SolverConfig(**fields)
 
 
 def make_config(config=None, **overrides) -> SolverConfig:
     """Normalise what a user passes as ``config``: None (defaults), a key string, or a
-    :class:`SolverConfig`; keyword overrides are applied on top."""
-    if config is None:
-        return parse_config(None, **overrides)
-    if isinstance(config, str):
+    :class:`SolverConfig`; keyword overrides are applied on top (metric keys follow the same
+    rule everywhere, see :class:`SolverConfig`)."""
+    if config is None or isinstance(config, str):
         return parse_config(config, **overrides)
     if isinstance(config, SolverConfig):
-        if not overrides:
-            return config
-        if isinstance(overrides.get("metric"), str):
-            overrides["metric"] = _metric_key(overrides["metric"])
-        return dataclasses.replace(config, **overrides)
+        return config.replace(**overrides) if overrides else config
     raise ValueError(f"config must be None, a thesis key string or a SolverConfig, got "
                      f"{type(config).__name__}")

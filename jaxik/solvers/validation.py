@@ -1,0 +1,103 @@
+"""Checks of the numeric hyperparameters of a :class:`~jaxik.solvers.SolverConfig`.
+
+Every concrete value (a Python number, a numpy array, a jax array outside a trace) is checked
+when the config is built; traced values are skipped, so under a caller's ``jit`` nothing is
+checked (pass concrete configs, or build them outside the trace, to get the errors). Each error
+is a ``ValueError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import jax
+import numpy as np
+
+__all__ = ["check_hyperparameters", "concrete"]
+
+#: fields that must be finite and > 0
+_POSITIVE_FINITE = ("step_size", "damping_factor", "damping_min", "manip_threshold", "pos_tol",
+                    "rot_tol", "stiffness", "learning_rate", "sdls_gamma_max")
+#: fields that must be > 0, +inf allowed (no bound)
+_POSITIVE_OR_INF = ("damping_max", "max_step")
+_WHY = {
+    "pos_tol": " (a tolerance must be a positive finite number of metres)",
+    "rot_tol": " (a tolerance must be a positive finite number of radians)",
+    "damping_factor": " (lambda of eq. 3.27; use method='jpi' for no damping)",
+    "max_step": " (inf means no bound)",
+    "damping_max": " (inf means no bound)",
+}
+
+
+def concrete(x):
+    """``x`` as a float64/int numpy array when it is a concrete number or array; None for
+    tracers, None and anything that is not numeric (placeholders jax uses when it rebuilds a
+    pytree). Booleans raise: they are never a valid hyperparameter."""
+    if x is None or isinstance(x, jax.core.Tracer):
+        return None
+    if isinstance(x, (bool, np.bool_)):
+        raise TypeError("bool")
+    if isinstance(x, (str, bytes)):
+        raise TypeError("a string")
+    if isinstance(x, (numbers.Number, np.ndarray, np.generic, jax.Array)):
+        a = np.asarray(x)
+        if a.dtype == np.bool_:
+            raise TypeError("bool")
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            raise TypeError(str(a.dtype))
+        return a
+    return None
+
+
+def _get(cfg, name):
+    try:
+        return concrete(getattr(cfg, name))
+    except TypeError as err:
+        raise ValueError(f"config: {name} must be a number, got {getattr(cfg, name)!r} "
+                         f"({err})") from None
+
+
+def check_hyperparameters(cfg) -> None:
+    """Raise ``ValueError`` naming the field for a concrete hyperparameter out of its range:
+    ``max_iters`` not a whole number >= 0 (never truncated); step size, damping factor,
+    minimum damping, manipulability threshold, tolerances, stiffness, learning rate and SDLS
+    clamp not finite and > 0; damping gain not finite and > 1; maximum damping and maximum step
+    not > 0 (inf allowed); ``damping_min > damping_max``; GPM gain not finite and >= 0;
+    ``lbfgs_memory`` not an integer >= 1."""
+    a = _get(cfg, "max_iters")
+    if a is not None:
+        if a.ndim != 0:
+            raise ValueError(f"config: max_iters must be a scalar, got shape {a.shape}")
+        v = float(a)
+        if not np.isfinite(v) or v != np.floor(v):
+            raise ValueError(f"config: max_iters must be a whole number of iterations (MNI), "
+                             f"got {cfg.max_iters!r}")
+        if v < 0:
+            raise ValueError(f"config: max_iters must be >= 0, got {cfg.max_iters!r}")
+    for name in _POSITIVE_FINITE:
+        a = _get(cfg, name)
+        if a is not None and not (np.all(np.isfinite(a)) and np.all(a > 0)):
+            raise ValueError(f"config: {name} must be finite and > 0, got "
+                             f"{getattr(cfg, name)!r}{_WHY.get(name, '')}")
+    for name in _POSITIVE_OR_INF:
+        a = _get(cfg, name)
+        if a is not None and not np.all(a > 0):  # NaN fails the comparison
+            raise ValueError(f"config: {name} must be > 0, got {getattr(cfg, name)!r}"
+                             f"{_WHY.get(name, '')}")
+    a = _get(cfg, "damping_gain")
+    if a is not None and not (np.all(np.isfinite(a)) and np.all(a > 1)):
+        raise ValueError(f"config: damping_gain must be finite and > 1 (G of 3.2.1.1 divides "
+                         f"and multiplies lambda), got {cfg.damping_gain!r}")
+    a = _get(cfg, "gpm_gain")
+    if a is not None and not (np.all(np.isfinite(a)) and np.all(a >= 0)):
+        raise ValueError(f"config: gpm_gain must be finite and >= 0, got {cfg.gpm_gain!r}")
+    lo, hi = _get(cfg, "damping_min"), _get(cfg, "damping_max")
+    if lo is not None and hi is not None and np.any(lo > hi):
+        raise ValueError(f"config: damping_min ({cfg.damping_min!r}) must not exceed "
+                         f"damping_max ({cfg.damping_max!r})")
+    m = cfg.lbfgs_memory
+    if isinstance(m, bool) or not isinstance(m, numbers.Integral) or m < 1:
+        raise ValueError(f"config: lbfgs_memory must be an integer >= 1, got {m!r}")
+    e = cfg.ee
+    if isinstance(e, bool) or not isinstance(e, numbers.Integral) or e < 0:
+        raise ValueError(f"config: ee must be an end-effector index >= 0, got {e!r}")
