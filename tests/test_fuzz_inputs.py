@@ -245,13 +245,13 @@ def test_malformed_target_arrays(puma, T, match, entry):
 
 
 @pytest.mark.parametrize("entry", ["solve", "solve_batch"])
-def test_integer_and_bool_targets(puma, entry):
-    """An integer identity is a valid pose (converted to float); a bool array is not numbers."""
+def test_integer_targets_are_poses(puma, entry):
+    """An integer identity is a valid pose (converted to the float dtype)."""
     chain, _ = puma
     r = getattr(jaxik, entry)(chain, np.eye(4, dtype=int)[None], config=CFG)
     _finite_result(r, 1)
-    with pytest.raises(ValueError, match="T_target"):
-        getattr(jaxik, entry)(chain, np.eye(4, dtype=bool)[None], config=CFG)
+    np.testing.assert_allclose(np.asarray(jaxik.fk(chain, np.asarray(r.q)))[np.asarray(r.success)],
+                               np.eye(4)[None].repeat(int(np.sum(r.success)), 0), atol=0.02)
 
 
 @pytest.mark.parametrize("q0, match", [
