@@ -37,6 +37,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxik  # noqa: E402
+from jaxik.metrics.success import recheck as success_recheck  # noqa: E402
 from jaxik.solvers import SolverConfig, solve, solve_batch  # noqa: E402
 from jaxik.solvers.api import default_q0  # noqa: E402
 
@@ -126,25 +127,16 @@ def default_strategies():
 
 
 def recheck(chain, T, r, strict):
-    """Success of the returned q judged again from its forward kinematics."""
-    Tq = np.asarray(jaxik.fk(chain, np.asarray(r.q)))
-    T = np.asarray(T)
-    lim = np.asarray(chain.limited, bool)  # joints without limits (continuous) are free
-    q = np.asarray(r.q)
-    inr = np.all(~lim | ((q >= chain.lower - 1e-12) & (q <= chain.upper + 1e-12)), -1)
+    """Success of the returned q judged again from its forward kinematics by jaxik's one
+    success criterion (:func:`jaxik.metrics.success.recheck`, full pose, joints in range):
+    strict = geodesic at 1e-6 m / 1e-6 rad, otherwise the thesis's 10 mm per coordinate and
+    1 degree per axis."""
     if strict:
-        dp = np.linalg.norm(Tq[:, :3, 3] - T[:, :3, 3], axis=-1)
-        # angle of R_a R_t^T from atan2(|sin|, cos): accurate at 1e-6 rad, where arccos of
-        # the trace is not (its rounding there is ~1e-8 rad)
-        Rr = np.einsum("nij,nkj->nik", Tq[:, :3, :3], T[:, :3, :3])
-        c = (np.trace(Rr, axis1=1, axis2=2) - 1) / 2
-        v = np.stack([Rr[:, 2, 1] - Rr[:, 1, 2], Rr[:, 0, 2] - Rr[:, 2, 0],
-                      Rr[:, 1, 0] - Rr[:, 0, 1]], -1) / 2
-        ang = np.arctan2(np.linalg.norm(v, axis=-1), c)
-        return (dp <= 1e-6) & (ang <= 1e-6) & inr
-    dp = np.abs(Tq[:, :3, 3] - T[:, :3, 3]).max(-1)
-    cosax = np.einsum("nij,nij->nj", Tq[:, :3, :3], T[:, :3, :3]).min(-1)
-    return (dp <= 0.01) & (cosax >= np.cos(np.radians(1.0)) - 1e-12) & inr
+        kind, pos_tol, rot_tol = "geodesic", 1e-6, 1e-6
+    else:
+        kind, pos_tol, rot_tol = "thesis", 0.01, np.radians(1.0)
+    return success_recheck(chain, np.asarray(r.q), np.asarray(T), kind, pos_tol, rot_tol,
+                           require_in_range=True).reshape(-1)
 
 
 def strategy_table(args):

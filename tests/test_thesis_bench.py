@@ -2,7 +2,8 @@
 
 One subprocess runs ``run.py --quick --test 1`` (PA10, JT and JPI, GPM*, AxInPr(ijk), MNI1000,
 100 mm / 10 deg, 64 targets: two compiled solvers, ~30 s on a 2-core CPU); the tests then check
-the CSV's columns and numbers, and that make_results.py joins it with a published table.
+the CSV's columns and numbers, and that make_results.py joins it with a published table. The
+runner's re-check (``common.verify``) is tested directly on a result with a false claim.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "thesis"
 
 EXPECTED = ["test", "key", "thesis_key", "robot", "setting", "n_targets", "success_pct",
-            "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min", "it_max", "it_mean",
+            "recheck_failed", "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min", "it_max", "it_mean",
             "it_median", "it_sd", "it_mse", "time_mean_ms", "time_median_ms", "time_mse",
             "amortised_ms_per_target", "wall_s", "first_call_s"]
 
@@ -58,6 +59,9 @@ def test_quick_numbers_are_sane(quick_test1):
     df = pd.read_csv(out / "test01.csv").set_index("key")
     for col in ("success_pct", "in_range_pct", "reached_pct"):
         assert df[col].between(0, 100).all(), col
+    # every claimed success passed the forward-kinematics re-check (success_pct counts only
+    # re-checked claims)
+    assert (df.recheck_failed == 0).all()
     # GPM*: success is "pose reached", joint limits not required
     assert (df.success_pct == df.reached_pct).all()
     assert (df.in_range_pct <= df.reached_pct).all()
@@ -99,3 +103,29 @@ def test_make_results_joins_published(quick_test1, tmp_path):
     jpi = next(line for line in text.splitlines() if line.startswith("| PA10-JPI |"))
     assert "100 / " in jpi and "99.45 / " in jpi
     assert "## Test 10" in text and "missing" in text
+
+
+def test_runner_recheck_counts_a_false_claim_as_failure():
+    """common.verify re-checks claims from q by FK: a claim whose q misses the target (here a
+    result doctored to claim every target) is counted as a failure and reported."""
+    sys.path.insert(0, str(BENCH))
+    import numpy as np
+
+    import common
+    import jaxik
+
+    ch = common.chain("PUMA")
+    T = common.targets("PUMA", 6)
+    cfg = "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60"
+    res = jaxik.solve(ch, T, config=cfg)
+    q = np.asarray(res.q).copy()
+    q[:3] += 0.5                                          # three answers now miss by far
+    fake = res._replace(q=q, success=np.ones(6, bool))
+    ok = common.verify(ch, T, fake, cfg)
+    real = np.asarray(res.success, bool)
+    np.testing.assert_array_equal(ok, np.r_[np.zeros(3, bool), real[3:]])
+    stats = common.summarize(fake, 1.0, 1.0, ok)
+    assert stats["recheck_failed"] == 6 - int(real[3:].sum())
+    assert stats["success_pct"] == 100.0 * real[3:].sum() / 6
+    # with the real result nothing fails the re-check
+    np.testing.assert_array_equal(common.verify(ch, T, res, cfg), real)

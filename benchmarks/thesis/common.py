@@ -6,6 +6,10 @@
   in-limit configurations, one fixed seed for every test, 6.1.8);
 * :func:`run_config` / :func:`run_multistart`: one configuration over a target set, timed after
   the compile (:func:`timed`), summarised in the thesis's columns (:func:`summarize`);
+* :func:`verify`: every claimed success re-checked from the returned ``q`` with forward
+  kinematics by :func:`jaxik.metrics.success.recheck` (the one success criterion of jaxik, on
+  the parts the metric declares); a claim that fails the re-check is counted as a failure and
+  reported (``recheck_failed`` column and a log line);
 * :func:`write_table`: CSV + markdown under ``out/``; :func:`plt` and :func:`save_figure`:
   optional matplotlib figures.
 
@@ -50,7 +54,9 @@ import numpy as np
 import pandas as pd
 
 import jaxik
-from jaxik.solvers import parse_config, solve_batch
+from jaxik.metrics.success import recheck
+from jaxik import solve_batch
+from jaxik.solvers import make_config, parse_config
 
 HERE = pathlib.Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "out"
@@ -66,7 +72,8 @@ THESIS_TOL = dict(pos_tol=0.01, rot_tol=math.radians(1.0))
 
 #: columns of every result table, in order (the published tables' names where they apply)
 COLUMNS = ["test", "key", "thesis_key", "robot", "setting", "n_targets", "success_pct",
-           "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min", "it_max", "it_mean",
+           "recheck_failed", "in_range_pct", "reached_pct", "avg_iter_time_ms", "it_min",
+           "it_max", "it_mean",
            "it_median", "it_sd", "it_mse", "time_mean_ms", "time_median_ms", "time_mse",
            "amortised_ms_per_target", "wall_s", "first_call_s"]
 
@@ -151,9 +158,24 @@ def targets(robot: str, n: int, seed: int = TARGET_SEED) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- statistics
-def summarize(res, wall: float, first: float) -> dict:
-    """The thesis's columns (module docstring) of one IK result over N targets."""
-    success = np.asarray(res.success, bool)
+def verify(ch, T, res, config, **overrides) -> np.ndarray:
+    """Re-check every claimed success of ``res`` from its ``q``: forward kinematics and
+    :func:`jaxik.metrics.success.recheck` with the run's criterion, tolerances, metric,
+    end-effector and joint-range requirement (``config`` and ``overrides`` as given to the
+    solver). Returns the per-target booleans ``claimed & re-checked``."""
+    cfg = make_config(config, **overrides)
+    claimed = np.asarray(res.success, bool).reshape(-1)
+    ok = recheck(ch, np.asarray(res.q), np.asarray(T), cfg.criterion, cfg.pos_tol, cfg.rot_tol,
+                 metric=cfg.metric, ee=cfg.ee, require_in_range=cfg.in_range_required)
+    return claimed & np.asarray(ok, bool).reshape(-1)
+
+
+def summarize(res, wall: float, first: float, verified=None) -> dict:
+    """The thesis's columns (module docstring) of one IK result over N targets. ``verified``
+    (:func:`verify`): the claims that passed the FK re-check; ``success_pct`` counts only
+    those and ``recheck_failed`` the claims that did not."""
+    claimed = np.asarray(res.success, bool)
+    success = claimed if verified is None else np.asarray(verified, bool).reshape(claimed.shape)
     reached = np.asarray(res.reached, bool)
     in_range = np.asarray(res.in_range, bool)
     it = np.asarray(res.iterations, np.float64)
@@ -166,6 +188,7 @@ def summarize(res, wall: float, first: float) -> dict:
     return dict(
         n_targets=n,
         success_pct=100.0 * success.mean(),
+        recheck_failed=int(np.sum(claimed & ~success)),
         in_range_pct=100.0 * (reached & in_range).mean(),
         reached_pct=100.0 * reached.mean(),
         avg_iter_time_ms=per_it * 1e3,
@@ -212,7 +235,8 @@ def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
     ch = chain(robot)
     kw = {**schedule(config, **overrides), **overrides}
     res, wall, first, _ = timed(lambda: solve_batch(ch, T, config=config, **kw))
-    return res, summarize(res, wall, first)
+    return res, _checked(ctx, robot, config, res, wall, first,
+                         verify(ch, T, res, config, **overrides))
 
 
 def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str, **kw):
@@ -222,7 +246,18 @@ def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str,
     ch = chain(robot)
     res, wall, first, _ = timed(
         lambda: jaxik.multistart_solve(ch, T, strategy=strategy, config=config, **kw))
-    return res, summarize(res, wall, first)
+    fields = {k: v for k, v in kw.items() if k not in ("bank", "seed", "round_iters",
+                                                        "iters_per_trial")}
+    return res, _checked(ctx, robot, f"{config}@{strategy}", res, wall, first,
+                         verify(ch, T, res, config, **fields))
+
+
+def _checked(ctx: Context, robot: str, label: str, res, wall, first, verified) -> dict:
+    stats = summarize(res, wall, first, verified)
+    if stats["recheck_failed"]:
+        ctx.log(f"WARNING {robot} {label}: {stats['recheck_failed']} claimed successes fail "
+                f"the forward-kinematics re-check and are counted as failures")
+    return stats
 
 
 def rss_mb(field: str = "VmRSS") -> float:
@@ -308,7 +343,9 @@ TIMING_NOTE = (
     "cost of one lane-iteration, not the sequential per-iteration time of the thesis); "
     "`time_mean_ms`, `time_median_ms`, `time_mse` are per-target estimates iterations_i x "
     "avg_iter_time_ms. `it_mse` / `time_mse` are standard errors of the mean (sd / sqrt(N)), "
-    "the thesis's \"MSE\". `in_range_pct`: pose reached with every limited joint in range; "
+    "the thesis's \"MSE\". `success_pct` counts only claims that pass a forward-kinematics "
+    "re-check of the returned q (jaxik.metrics.success.recheck); `recheck_failed`: claims that "
+    "did not. `in_range_pct`: pose reached with every limited joint in range; "
     "`reached_pct`: pose reached (joint limits ignored); `success_pct`: the test's success "
     "definition. Working sets: all N targets at once; the tail is compacted to 256 lanes "
     "only for MNI > 100 (see common.schedule), so up to MNI 100 a batch lasts as long as its "
