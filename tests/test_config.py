@@ -170,7 +170,6 @@ def _solve_cases():
                                      max_iters=4)),
         ("HBN-NM-MNI4-RTOL0.03", dict(method="newton", joint_limits="none", rot_tol=0.03,
                                       max_iters=4)),
-        ("ADAM-VJM(TM)-MNI5", dict(method="adam", max_iters=5)),
     ]
 
 

@@ -69,14 +69,14 @@ def targets(chain):
 # ---------------------------------------------------------------------- configs
 def test_parse_thesis_keys():
     c = parse_config("DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60")
-    assert (c.method, c.effective_damping, c.joint_limits, c.metric) == \
+    assert (c.method, c.effective_damping, c.joint_limits, c.metric.key) == \
         ("dls", "adaptive", "vjm_trig", "DiCaCo+AxInPr(ijk)")
     assert int(c.max_iters) == 60
     c = parse_config("JPI-GPM*-MNI100")
     assert c.method == "jpi" and c.joint_limits == "gpm" and not c.in_range_required
     assert parse_config("JPI-GPM").in_range_required
     c = parse_config("DLS(CDF)-VJM(LM)-DF0.002-DiCaCo+ReOrVe(CGR)")
-    assert (c.effective_damping, c.joint_limits, c.metric) == \
+    assert (c.effective_damping, c.joint_limits, c.metric.key) == \
         ("constant", "vjm_linear", "DiCaCo+ReOrVe(CGR)")
     assert c.damping_factor == pytest.approx(0.002)
     c = parse_config("HALLEY-NM-STRICT")
