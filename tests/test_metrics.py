@@ -552,6 +552,10 @@ def test_weighted_metric_eq_5_4_traced_weights_no_recompile():
     np.testing.assert_allclose(np.asarray(w(Ta, Tt)), f @ W.T, rtol=1e-12)
     d = M.pose_metric("DiCaCo", "ReOrVe(CGR)", W=[1, 1, 1, 0.1, 0.1, 0.1])
     assert isinstance(d, M.Weighted) and d.size == 6 and not d.partial
+    assert d.constraints == M.FULL_POSE and w.constraints == M.FULL_POSE
+    # zero weights drop what they silence (judged on the rest; all zero: the full pose)
+    assert M.pose_metric("DiCaCo", "ReOrVe(CGR)", W=[1, 1, 1, 0, 0, 0]).constraints == \
+        M.POSITION
     np.testing.assert_allclose(np.asarray(d(Ta, Tt)), f * [1, 1, 1, .1, .1, .1], rtol=1e-13)
     run = jax.jit(lambda m, a, b: m(a, b))
     run(d, Ta, Tt)
@@ -597,6 +601,7 @@ def test_multi_frame_residual_and_jacobian():
                                       ("elbow", 1, tool)])
     mf = M.MultiFrame((M.get("DiCaCo+AxInPr(ijk)"), M.get("DiCaCo")))
     assert mf.size == 9 and mf.n_frames == 2 and mf.partial
+    assert mf.constraints == (M.FULL_POSE, M.POSITION)
     q = chain.random_q(3, seed=27)
     Tt = np.asarray(jaxik.ee_poses(chain, chain.random_q(3, seed=28)))  # (3, 2, 4, 4)
     Ta = np.asarray(jaxik.ee_poses(chain, q))
@@ -691,3 +696,12 @@ def test_geodesic_criterion_and_bad_input():
         M.geodesic_success(Ta, Tt, pos_tol=-1.0)
     with pytest.raises(ValueError, match="T_actual must have shape"):
         M.thesis_success(np.eye(3), np.eye(4))
+    # metric= selects the declared parts: a position-only task ignores the orientation
+    pos_only = Ta.copy()
+    pos_only[:, :3, :3] = Tt[:, :3, :3] @ axis_rot(2.0, [1.0, 2.0, 3.0])
+    assert not np.asarray(M.geodesic_success(pos_only, Tt, 0.02, 3.0)).any()
+    np.testing.assert_array_equal(np.asarray(M.geodesic_success(pos_only, Tt, 0.02, 3.0,
+                                                                metric="EuDi")), dist <= 0.02)
+    np.testing.assert_array_equal(
+        np.asarray(M.thesis_success(pos_only, Tt, 0.01, 1.0, metric="DiCaCo(xy)")),
+        np.all(np.abs(Ta - Tt)[:, :2, 3] <= 0.01, axis=1))
