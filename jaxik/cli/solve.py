@@ -127,7 +127,8 @@ def run_solve(args) -> int:
     import jax.numpy as jnp
 
     from ..kinematics import fk
-    from ..solvers import make_config, solve_batch
+    import jaxik
+    from ..solvers import make_config
 
     try:
         if args.out:
@@ -146,8 +147,9 @@ def run_solve(args) -> int:
             over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
         cfg = make_config(args.config, **over)
         t0 = time.perf_counter()
-        raw = solve_batch(chain, T, config=cfg, chunk_size=args.chunk, restarts=args.restarts,
-                          seed=args.seed, progress=not args.quiet, seeds=args.seeds)
+        extra = {"restarts": args.restarts} if args.restarts else {}
+        raw = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
+                                progress=not args.quiet, seeds=args.seeds, **extra)
         dt = time.perf_counter() - t0
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
