@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import inspect
 import json
 import math
 import os
@@ -224,7 +225,10 @@ COMPACT_ABOVE_MNI = 100
 def schedule(config: str, **overrides) -> dict:
     """The :func:`solve_batch` schedule keywords for ``config`` (see :data:`CHUNK`)."""
     mni = int(overrides.get("max_iters", parse_config(config).max_iters))
-    return dict(chunk_size=CHUNK, min_chunk=COMPACT_TO if mni > COMPACT_ABOVE_MNI else CHUNK)
+    out = dict(chunk_size=CHUNK)
+    if "min_chunk" in inspect.signature(solve_batch).parameters:  # schedulers that compact
+        out["min_chunk"] = COMPACT_TO if mni > COMPACT_ABOVE_MNI else CHUNK
+    return out
 
 
 def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
