@@ -23,6 +23,8 @@ import numpy as np
 from .chain import FIXED, PRISMATIC, REVOLUTE, Chain
 
 __all__ = [
+    "ee_pose_lane",
+    "jacobian_lane",
     "fk",
     "ee_poses",
     "link_poses",
@@ -151,6 +153,19 @@ def _jacobian_single(chain: Chain, q, ee: int, frames=None):
 
 
 # ---------------------------------------------------------------------- batching
+def ee_pose_lane(chain: Chain, q, ee: int = 0):
+    """End-effector pose ``(4, 4)`` of one configuration ``q (dof,)`` (no batch axes, no
+    input checks): the building block the solvers ``vmap`` over lanes."""
+    return _to_matrix(_ee_single(chain, q, ee))
+
+
+def jacobian_lane(chain: Chain, q, ee: int = 0):
+    """``(J (6, dof), T (4, 4))`` of one configuration: geometric Jacobian (eq. 2.5, linear
+    rows first) and end-effector pose, without batch axes or input checks."""
+    J, Tl = _jacobian_single(chain, q, ee)
+    return J, _to_matrix(Tl)
+
+
 def _map_batch(fn, q):
     """Apply a single-configuration ``fn`` over the leading axes of ``q`` (..., dof)."""
     if q.ndim == 1:

@@ -28,9 +28,30 @@ def check_last(x, shape: tuple, name: str):
     return x
 
 
+def fsum(x, axis=-1):
+    """Sum over a short axis as a fixed chain of elementwise additions.
+
+    XLA's CPU reductions pick their summation order from the shape of the whole (batched)
+    array, so ``jnp.sum`` over 3 entries can round differently in a batch of 8 and one of
+    1,000; elementwise adds give every lane the same bits whatever its batch."""
+    x = jnp.moveaxis(x, axis, 0)
+    if x.shape[0] == 0:
+        return jnp.zeros(x.shape[1:], x.dtype)
+    acc = x[0]
+    for i in range(1, x.shape[0]):
+        acc = acc + x[i]
+    return acc
+
+
+def matmul(A, B):
+    """``A @ B`` for small matrices ``(..., m, k) @ (..., k, n)`` in a fixed summation order
+    (see :func:`fsum`)."""
+    return fsum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
 def safe_norm(v, axis=-1):
     """Euclidean norm with a finite (zero) gradient at the origin."""
-    n2 = jnp.sum(v * v, axis=axis)
+    n2 = fsum(v * v, axis=axis)
     pos = n2 > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
 

@@ -7,7 +7,7 @@ import math
 
 import jax.numpy as jnp
 
-from ._util import check_last, dtype_eps, safe_norm
+from ._util import check_last, dtype_eps, matmul, safe_norm
 
 __all__ = ["EULER_SEQUENCES", "matrix_from_euler", "euler_from_matrix", "euler_singular"]
 
@@ -45,7 +45,7 @@ def matrix_from_euler(angles, seq: str):
     intrinsic, axes = _parse_seq(seq)
     angles = check_last(angles, (3,), "angles")
     Rs = [_elementary(ax, angles[..., k]) for k, ax in enumerate(axes)]
-    return Rs[0] @ Rs[1] @ Rs[2] if intrinsic else Rs[2] @ Rs[1] @ Rs[0]
+    return matmul(matmul(Rs[0], Rs[1]), Rs[2]) if intrinsic else matmul(matmul(Rs[2], Rs[1]), Rs[0])
 
 
 def _euler_intrinsic(R, axes, tol):

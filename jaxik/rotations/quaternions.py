@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._util import check_last
+from ._util import check_last, fsum
 
 __all__ = ["canonical_quat", "quat_from_matrix", "matrix_from_quat", "quat_multiply",
            "quat_conjugate"]
@@ -68,7 +68,7 @@ def matrix_from_quat(q):
     implicitly (the homogeneous form divides by ``|q|^2``)."""
     q = check_last(q, (4,), "q")
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    s = 2.0 / jnp.sum(q * q, -1)
+    s = 2.0 / fsum(q * q, -1)
     return jnp.stack([
         jnp.stack([1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)], -1),
         jnp.stack([s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)], -1),

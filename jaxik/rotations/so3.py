@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._util import as_float, check_last, dtype_eps, safe_norm, transpose
+from ._util import as_float, check_last, dtype_eps, fsum, matmul, safe_norm, transpose
 from .quaternions import quat_from_matrix
 
 __all__ = ["skew", "vee", "sin_vector", "log_from_quat", "log", "exp",
@@ -40,7 +40,7 @@ def sin_vector(R):
 def log_from_quat(q):
     """Rotation vector ``phi u`` (``phi`` in ``[0, pi]``) of a canonical unit quaternion."""
     w, v = q[..., 0], q[..., 1:]
-    n2 = jnp.sum(v * v, -1)
+    n2 = fsum(v * v, -1)
     small = n2 < dtype_eps(q)
     n = jnp.sqrt(jnp.where(small, 1.0, n2))
     w_s = jnp.where(small, w, 1.0)
@@ -65,7 +65,7 @@ def exp(omega):
     coefficients use Taylor branches near zero and the cancellation-free form
     ``(1 - cos phi) / phi^2 = (sin(phi/2) / (phi/2))^2 / 2``."""
     omega = check_last(omega, (3,), "omega")
-    t2 = jnp.sum(omega * omega, -1)
+    t2 = fsum(omega * omega, -1)
     small = t2 < dtype_eps(omega)
     t = jnp.sqrt(jnp.where(small, 1.0, t2))
     h = 0.5 * t
@@ -73,7 +73,7 @@ def exp(omega):
     B = jnp.where(small, 0.5 - t2 / 24.0, 0.5 * (jnp.sin(h) / h) ** 2)
     K = skew(omega)
     eye = jnp.eye(3, dtype=omega.dtype)
-    return eye + A[..., None, None] * K + B[..., None, None] * (K @ K)
+    return eye + A[..., None, None] * K + B[..., None, None] * matmul(K, K)
 
 
 def angle_axis_from_matrix(R):
@@ -114,4 +114,4 @@ def angle_between(R_a, R_b):
     """Angle of the relative rotation ``R_a R_b^T`` (the geodesic distance on SO(3))."""
     R_a = check_last(R_a, (3, 3), "R_a")
     R_b = check_last(R_b, (3, 3), "R_b")
-    return rotation_angle(R_a @ transpose(R_b))
+    return rotation_angle(matmul(R_a, transpose(R_b)))

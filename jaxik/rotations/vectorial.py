@@ -9,7 +9,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from ._util import as_float, check_last, dtype_eps, safe_norm
+from ._util import as_float, check_last, dtype_eps, fsum, matmul, safe_norm
 from .quaternions import quat_from_matrix
 from .so3 import log_from_quat, sin_vector, skew
 
@@ -208,7 +208,7 @@ def matrix_from_vector(p, param: str):
     ``RER`` saturates at ``|p| = 2`` (phi = pi)."""
     key = parametrization_name(param)
     p = check_last(p, (3,), "p")
-    n2 = jnp.sum(p * p, -1)
+    n2 = fsum(p * p, -1)
     small = n2 < dtype_eps(p)
     n = safe_norm(p)
     r = _ratio(key, n, small)
@@ -218,4 +218,4 @@ def matrix_from_vector(p, param: str):
     c2 = 0.5 * nu * nu
     K = skew(p)
     eye = jnp.eye(3, dtype=p.dtype)
-    return eye + c1[..., None, None] * K + c2[..., None, None] * (K @ K)
+    return eye + c1[..., None, None] * K + c2[..., None, None] * matmul(K, K)

@@ -1,20 +1,19 @@
 """Numerical IK solvers: update rules, convergence control, redundancy resolution and joint
-limit handling of thesis chapters 2-3, run by one batched, jittable driver.
+limit handling of thesis chapters 2-3, run lane by lane by one jittable driver.
 
-Public API: :func:`solve`, :func:`solve_batch`, :class:`SolverConfig`, :func:`parse_config`,
-:class:`IKResult`, :class:`Status` and the redundancy objectives.
+The entry points that run them over batches of targets (:func:`jaxik.solve`,
+:func:`jaxik.solve_batch`) live one floor up, in :mod:`jaxik.multistart`. Here:
+:class:`SolverConfig`, :func:`parse_config`, :class:`IKResult`, :class:`Status`, the lane
+functions of :mod:`~jaxik.solvers.driver` and the redundancy objectives.
 """
 
-from .api import default_q0, solve
-from .batch import solve_batch
 from .config import SolverConfig, make_config, parse_config
-from .driver import IKResult, Status
+from .inputs import default_q0
 from .redundancy import (EllipsoidObstacles, JointMidrange, Manipulability, SecondaryTask,
                          ZghalCost)
+from .result import IKResult, Status
 
 __all__ = [
-    "solve",
-    "solve_batch",
     "default_q0",
     "SolverConfig",
     "parse_config",

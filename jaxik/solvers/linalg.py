@@ -17,6 +17,8 @@ __all__ = [
     "gram",
     "chol_factor",
     "chol_solve",
+    "dsum",
+    "dot",
     "spd_solve",
     "damped_solve",
     "ridge",
@@ -26,19 +28,41 @@ __all__ = [
 _UNROLL_MAX = 12
 
 
+def dsum(x, axis=-1):
+    """Sum along ``axis`` as a fixed left-to-right chain of elementwise additions.
+
+    XLA's CPU reductions choose their summation order by the shape of the whole (vmapped)
+    array, so ``jnp.sum`` over a lane's 6 or 7 entries can round differently for a batch of 8
+    lanes and one of 1,000. Written as elementwise adds, every lane computes the same bits
+    whatever batch it is in, so a target's answer does not depend on its batch (tested)."""
+    x = jnp.moveaxis(x, axis, 0)
+    if x.shape[0] == 0:
+        return jnp.zeros(x.shape[1:], x.dtype)
+    acc = x[0]
+    for i in range(1, x.shape[0]):
+        acc = acc + x[i]
+    return acc
+
+
+def dot(a, b):
+    """``a . b`` of two vectors in a fixed summation order (see :func:`dsum`)."""
+    return dsum(a * b, axis=-1)
+
+
 def matmul_small(A, B):
-    """``A @ B`` for small matrices as broadcast-multiply-reduce (fuses well under vmap)."""
+    """``A @ B`` for small matrices as broadcast-multiply-add in a fixed order (fuses well
+    under vmap and gives batch-independent bits, see :func:`dsum`)."""
     if B.ndim == 1:
-        return jnp.sum(A * B[None, :], axis=-1)
-    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+        return dsum(A * B[None, :], axis=-1)
+    return dsum(A[:, :, None] * B[None, :, :], axis=1)
 
 
 def gram(J, w=None, rows=True):
     """``J diag(w) J^T`` (``rows=True``, m x m) or ``J^T J`` (``rows=False``, n x n)."""
     if rows:
         Jw = J if w is None else J * w[None, :]
-        return jnp.sum(Jw[:, None, :] * J[None, :, :], axis=-1)
-    return jnp.sum(J[:, :, None] * J[:, None, :], axis=0)
+        return dsum(Jw[:, None, :] * J[None, :, :], axis=-1)
+    return dsum(J[:, :, None] * J[:, None, :], axis=0)
 
 
 def chol_factor(M):
@@ -102,7 +126,7 @@ def ridge(M):
     every non-negligible singular value untouched."""
     k = M.shape[0]
     eps = jnp.finfo(M.dtype).eps
-    return 16.0 * eps * (jnp.trace(M) / max(k, 1) + 1.0)
+    return 16.0 * eps * (dsum(jnp.diagonal(M)) / max(k, 1) + 1.0)
 
 
 def damped_solve(J, r, lam2, winv=None, extra=None):
@@ -125,7 +149,7 @@ def damped_solve(J, r, lam2, winv=None, extra=None):
         rhs = r if extra is None else jnp.concatenate(
             [r.reshape(m, -1), matmul_small(J, extra).reshape(m, -1)], axis=1)
         y = spd_solve(M, rhs)
-        JTy = matmul_small(J.T, y) if y.ndim > 1 else jnp.sum(J * y[:, None], axis=0)
+        JTy = matmul_small(J.T, y) if y.ndim > 1 else dsum(J * y[:, None], axis=0)
         out = JTy if winv is None else (winv[:, None] * JTy if JTy.ndim > 1 else winv * JTy)
         if extra is None:
             return out

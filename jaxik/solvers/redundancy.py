@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics import _jacobian_single
-from .linalg import damped_solve, manipulability
+from .linalg import damped_solve, dsum, manipulability
 from .residual import error_jacobian, resolve_metric
 
 __all__ = [
@@ -98,7 +98,7 @@ class JointMidrange(_JointLimitCost):
         n = q.shape[0]
         rng = jnp.where(m & (hi > lo), hi - lo, 1.0)
         d = jnp.where(m, (q - 0.5 * (hi + lo)) / rng, 0.0)
-        return jnp.sum(d * d) / (2 * n)
+        return dsum(d * d) / (2 * n)
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ class ZghalCost(_JointLimitCost):
         rng = jnp.where(m, hi - lo, 1.0)
         den = jnp.where(m, (hi - q) * (q - lo), 1.0)
         den = jnp.maximum(den, 1e-6 * rng * rng)
-        return jnp.sum(jnp.where(m, 0.25 * rng * rng / den, 0.0))
+        return dsum(jnp.where(m, 0.25 * rng * rng / den, 0.0))
 
 
 # ---------------------------------------------------------------------- singularities
@@ -180,8 +180,8 @@ class EllipsoidObstacles:
         c = jnp.asarray(self.centers, x.dtype).reshape(-1, 3)
         A = jnp.asarray(self.shapes, x.dtype).reshape(-1, 3, 3)
         d = x[None, :] - c                                    # (K, 3)
-        Ad = jnp.einsum("kij,kj->ki", A, d)
-        f = jnp.sum(d * Ad, axis=-1)                          # (K,)
+        Ad = dsum(A * d[:, None, :], axis=-1)
+        f = dsum(d * Ad, axis=-1)                          # (K,)
         w = jnp.broadcast_to(jnp.asarray(self.weights, x.dtype), f.shape)
         crit = f < jnp.broadcast_to(jnp.asarray(self.threshold, x.dtype), f.shape)
         L = jnp.maximum(jnp.log(jnp.maximum(w * f, 1e-30)), 1e-6)
@@ -192,15 +192,15 @@ class EllipsoidObstacles:
         f, Ad, L, crit = self._terms(x)
         # d/dx [L^-1/2] = -1/2 L^-3/2 * (1/f) * 2 A d
         coef = jnp.where(crit, -(L ** -1.5) / jnp.maximum(f, 1e-30), 0.0)
-        gx = jnp.sum(coef[:, None] * Ad, axis=0)
-        return jnp.sum(ctx.J6[:3] * gx[:, None], axis=0)
+        gx = dsum(coef[:, None] * Ad, axis=0)
+        return dsum(ctx.J6[:3] * gx[:, None], axis=0)
 
     def motion(self, ctx: Context):
         return -self.gain * ctx.a * self.gradient(ctx)
 
     def value_at(self, x):
         f, Ad, L, crit = self._terms(x)
-        return jnp.sum(jnp.where(crit, L ** -0.5, 0.0))
+        return dsum(jnp.where(crit, L ** -0.5, 0.0))
 
     def value(self, chain, q):
         from ..kinematics import _ee_single
@@ -232,14 +232,14 @@ class SecondaryTask:
     def gradient(self, ctx: Context):
         T_c = jnp.asarray(self.target, ctx.q.dtype)
         e, Je, _, _ = error_jacobian(self.metric, ctx.chain, ctx.q, T_c, self.ee)
-        return jnp.sum(Je * e[:, None], axis=0)
+        return dsum(Je * e[:, None], axis=0)
 
     def value(self, chain, q):
         from ..kinematics import _ee_single, _to_matrix
 
         T = _to_matrix(_ee_single(chain, q, self.ee))
         e = resolve_metric(self.metric)(T, jnp.asarray(self.target, q.dtype))
-        return 0.5 * jnp.sum(e * e)
+        return 0.5 * dsum(e * e)
 
 
 _register(JointMidrange, ["gain"])

@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .linalg import damped_solve, matmul_small
+from .linalg import damped_solve, dsum, matmul_small
 
 __all__ = [
     "transpose_step",
@@ -44,15 +44,15 @@ def optimal_step_size(J, e, d):
     """Minimiser of the linearised residual ``|e + k J d|^2`` over k:
     ``k = -(e . J d) / |J d|^2`` (0 when ``J d = 0``)."""
     Jd = matmul_small(J, d)
-    den = jnp.sum(Jd * Jd)
-    num = -jnp.sum(e * Jd)
+    den = dsum(Jd * Jd)
+    num = -dsum(e * Jd)
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0)
 
 
 def transpose_step(J, e, k, stiffness, optimal: bool):
     """Jacobian transpose (eq. 2.8): ``dq = -k J^T K e`` with K = diag(stiffness)."""
     Ke = stiffness * e
-    d = -jnp.sum(J * Ke[:, None], axis=0)
+    d = -dsum(J * Ke[:, None], axis=0)
     if optimal:
         k = optimal_step_size(J, e, d)
     return k * d
@@ -107,19 +107,19 @@ def sdls_step(J, e, k, gamma_max):
     bs = 3 if m % 3 == 0 else 1
     nb = m // bs
     Ub = U.reshape(nb, bs, r)
-    N = jnp.sum(jnp.sqrt(jnp.sum(Ub * Ub, axis=1)), axis=0)              # (r,)
+    N = dsum(jnp.sqrt(dsum(Ub * Ub, axis=1)), axis=0)              # (r,)
     Jb = J.reshape(nb, bs, n)
-    rho = jnp.sum(jnp.sqrt(jnp.sum(Jb * Jb, axis=1)), axis=0)            # (n,)
+    rho = dsum(jnp.sqrt(dsum(Jb * Jb, axis=1)), axis=0)            # (n,)
     tol = jnp.finfo(J.dtype).eps * max(m, n) * jnp.max(s)
     ok = s > tol
     sinv = jnp.where(ok, 1.0 / jnp.where(ok, s, 1.0), 0.0)
-    M = sinv * jnp.sum(jnp.abs(Vt) * rho[None, :], axis=1)              # (r,)
+    M = sinv * dsum(jnp.abs(Vt) * rho[None, :], axis=1)              # (r,)
     gamma = gamma_max * jnp.minimum(1.0, N / jnp.where(M > 0, M, 1.0))
-    alpha = jnp.sum(U * (-k * e)[:, None], axis=0)                        # (r,)
+    alpha = dsum(U * (-k * e)[:, None], axis=0)                        # (r,)
     phis = (sinv * alpha)[:, None] * Vt                                   # (r, n)
     mx = jnp.max(jnp.abs(phis), axis=1)
     scale = jnp.where(mx > gamma, gamma / jnp.where(mx > 0, mx, 1.0), 1.0)
-    phi = jnp.sum(jnp.where(ok[:, None], phis * scale[:, None], 0.0), axis=0)
+    phi = dsum(jnp.where(ok[:, None], phis * scale[:, None], 0.0), axis=0)
     return _clamp_max_abs(phi, gamma_max)
 
 

@@ -1,0 +1,183 @@
+"""The IK entry points: :func:`solve` (traced runner), :func:`solve_batch` (host runner,
+chunks) and :func:`multistart_solve`; all return the one :class:`~jaxik.IKResult`."""
+
+from __future__ import annotations
+
+import sys
+import time
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..solvers.config import SolverConfig
+from ..solvers.inputs import check_int, is_concrete, prepare
+from ..solvers.result import IKResult
+from .engine import run_plan
+from .host import HostRunner, empty_result
+from .plan import Plan, parse_plan
+from .starts import as_index
+from .traced import TracedRunner
+
+__all__ = ["solve", "solve_batch", "multistart_solve", "TRACE_COUNT"]
+
+#: incremented each time :func:`solve`'s core is traced (tests assert no recompiles)
+TRACE_COUNT = {"solve": 0}
+
+
+def _scalar_arg(v, name, minimum, allow_none=False):
+    """A concrete integer >= minimum, or a traced integer array (not checked)."""
+    if v is None and allow_none:
+        return -1
+    if isinstance(v, jax.core.Tracer):
+        if not jnp.issubdtype(v.dtype, jnp.integer) or v.shape != ():
+            raise ValueError(f"{name} must be an integer scalar, got a traced {v.dtype} "
+                             f"array of shape {v.shape}")
+        return v
+    if isinstance(v, (np.ndarray, jax.Array)) and np.ndim(v) == 0 and \
+            np.issubdtype(np.asarray(v).dtype, np.integer):
+        v = int(v)
+    return check_int(v, name, minimum)
+
+
+def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
+            overrides):
+    plan = parse_plan(seeds)
+    if q0 is not None and all(s.kind == "kdtree" for s in plan.stages):
+        raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
+                         "q0=None")
+    T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides)
+    seed = _scalar_arg(seed, "seed", 0)
+    ri = _scalar_arg(round_iters, "round_iters", 1)
+    ipt = _scalar_arg(iters_per_trial, "iters_per_trial", 1, allow_none=True)
+    if plan.uses_kdtree:
+        index = as_index(chain, bank, cfg.ee)
+    else:
+        if bank is not None:
+            raise ValueError(f"bank is only used by the kdtree strategy, got seeds={seeds!r}")
+        index = None
+    return plan, T, q, cfg, lead, index, seed, ri, ipt
+
+
+def _shape(res: IKResult, lead) -> IKResult:
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
+
+
+@partial(jax.jit, static_argnames=("plan",))
+def _solve_core(chain, cfg, T, q0, index, seed, ri, ipt, *, plan: Plan):
+    TRACE_COUNT["solve"] += 1
+    return run_plan(TracedRunner(chain, ri), chain, cfg, T, q0, plan, index=index, seed=seed,
+                    iters_per_trial=ipt)
+
+
+def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None, *,
+          seeds: str | None = None, bank=None, seed=0, round_iters=5, iters_per_trial=None,
+          **overrides) -> IKResult:
+    """Solve inverse kinematics for target poses ``T_target`` of shape ``(..., 4, 4)``.
+
+    ``q0``: start configuration(s), ``(dof,)`` or ``(..., dof)`` broadcasting to the targets
+    (default the thesis's ``q_l + 0.3 (q_h - q_l)``, 6.1.11). ``config``: a
+    :class:`SolverConfig`, a thesis key such as ``"DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60"`` or
+    None (the defaults); ``overrides`` replace config fields (``max_iters=100``, ``metric=``).
+
+    ``seeds``: a multi-start strategy (:mod:`jaxik.multistart.plan`: ``"serial:K"``,
+    ``"kdtree:K"``, ``"kdtree:K:parallel"``, ``"parallel:K"``, ``"race:KEY1|KEY2"``,
+    ``"stepwise:D"``, cascades ``"A,B"``; None: one start). ``bank``: the seed index of the
+    kdtree strategy (default the RND10000 bank of the chain, built on first use and cached;
+    pass one when the chain itself is a traced argument). ``seed``: random starts;
+    ``round_iters``: iterations between the checks that stop a solved target's other trials;
+    ``iters_per_trial``: iterations of each trial (default the full MNI for parallel trials,
+    ``MNI // K`` for serial ones). ``seed``, ``round_iters``, ``iters_per_trial`` and every
+    numeric config value are array arguments: new values never recompile; the strategy's
+    structure (its string) is the one compile-time choice.
+
+    Returns an :class:`IKResult` of jax arrays with the targets' leading shape, the same
+    answer (bitwise) as :func:`solve_batch` with the same arguments. Works under ``jit`` and
+    ``vmap``; one target computes one lane. Not converging is data (``success=False``, finite
+    ``q``, ``status``). Bad input raises a ValueError naming the argument when concrete; under
+    a caller's ``jit`` an invalid target (non-finite, or not a rigid transform within
+    :data:`jaxik.solvers.inputs.ORTHONORMAL_TOL`) yields ``success=False`` and
+    ``status == Status.INVALID_TARGET``.
+    """
+    plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
+        chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)
+    if T.shape[0] == 0:
+        return _shape(jax.tree_util.tree_map(jnp.asarray,
+                                             empty_result((0,), chain.dof, T.dtype)), lead)
+    res = _solve_core(chain, cfg, T, q, index, jnp.asarray(seed, jnp.int32),
+                      jnp.asarray(ri, jnp.int32), jnp.asarray(ipt, jnp.int32), plan=plan)
+    return _shape(res, lead)
+
+
+def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | None = None,
+                bank=None, seed: int = 0, round_iters: int = 5,
+                iters_per_trial: int | None = None, chunk_size: int = 4096, progress=False,
+                **overrides) -> IKResult:
+    """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments and the same
+    answer (bitwise) as :func:`solve`, computed faster on CPU for large batches because only
+    the lanes of unsolved targets are scheduled and finished lanes are compacted away.
+
+    The targets are solved in chunks of ``chunk_size`` targets (memory stays bounded);
+    ``progress``: True prints a status line on stderr, a callable receives a dict
+    (``done``, ``total``, ``solved``, ``elapsed``, ``running`` lanes) after each chunk and
+    at most twice a second in between. Must be called outside ``jit``.
+    """
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) \
+            or int(chunk_size) < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if not (progress is False or progress is None or progress is True or callable(progress)):
+        raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
+    plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
+        chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)
+    if not is_concrete(T, q, cfg, seed, ri, ipt):
+        raise ValueError("solve_batch schedules work on the host and cannot run under jit; "
+                         "use jaxik.solve inside jitted code")
+    N = T.shape[0]
+    if N == 0:
+        return _shape(jax.tree_util.tree_map(jnp.asarray,
+                                             empty_result((0,), chain.dof, T.dtype)), lead)
+    t0 = time.perf_counter()
+    state = {"done": 0, "solved": 0, "last": t0}
+
+    def report(running=0, force=False):
+        if not progress:
+            return
+        now = time.perf_counter()
+        if not force and now - state["last"] < 0.5:
+            return
+        state["last"] = now
+        info = dict(done=state["done"], total=N, solved=state["solved"], elapsed=now - t0,
+                    running=running)
+        if callable(progress) and progress is not True:
+            progress(info)
+        else:
+            rate = info["done"] / max(info["elapsed"], 1e-9)
+            print(f"\rsolve_batch: {info['done']}/{N} done, {info['solved']} solved, "
+                  f"{rate:,.0f} targets/s, {running} lanes running   ", end="", file=sys.stderr)
+
+    runner = HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
+    parts = []
+    step = int(chunk_size)
+    for a in range(0, N, step):
+        b = min(a + step, N)
+        r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
+                     iters_per_trial=ipt)
+        parts.append(jax.tree_util.tree_map(np.asarray, r))
+        state["done"] = b
+        state["solved"] += int(np.sum(parts[-1].success))
+        report(force=True)
+    if progress is True:
+        print(file=sys.stderr)
+    out = jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)), *parts)
+    return _shape(out, lead)
+
+
+def multistart_solve(chain: Chain, T_target, strategy: str = "kdtree:10", q0=None,
+                     config=None, **kwargs) -> IKResult:
+    """:func:`solve_batch` with ``seeds=strategy`` (default ``"kdtree:10"``, thesis Tests
+    9-10)."""
+    return solve_batch(chain, T_target, q0, config, seeds=strategy, **kwargs)
+
+

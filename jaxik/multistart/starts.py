@@ -1,0 +1,105 @@
+"""Starting configurations: random in-limit starts (from a traced ``seed``), seed-bank
+(kd-tree) starts, and the half-way pose of the binary stepwise approach."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..kdtree import SeedBank, SeedIndex, build_seed_index, chain_key, lookup, seed_bank
+from ..rotations import exp as so3_exp
+from ..rotations import log as so3_log
+from ..solvers.inputs import check_targets, is_concrete
+
+__all__ = ["random_starts", "kdtree_starts", "default_seed_index", "as_index", "midpose",
+           "midpose_core"]
+
+
+def nominal_limits(chain: Chain, dtype):
+    """Joint limits with unbounded joints at +-pi (jax expression of possibly traced limits)."""
+    lo = jnp.asarray(chain.lower, dtype)
+    hi = jnp.asarray(chain.upper, dtype)
+    return (jnp.where(jnp.isfinite(lo), lo, -np.pi), jnp.where(jnp.isfinite(hi), hi, np.pi))
+
+
+def random_starts(chain: Chain, k: int, seed, stage: int, dtype):
+    """``k`` random configurations ``lo + (hi - lo) u`` inside the nominal limits, ``u``
+    uniform from ``jax.random`` with the key ``fold_in(PRNGKey(seed), stage)``: ``seed`` may
+    be traced (a new seed never recompiles); every target of a call shares them, so a
+    target's answer does not depend on its batch."""
+    if k <= 0:
+        return jnp.zeros((0, chain.dof), dtype)
+    key = jax.random.fold_in(jax.random.PRNGKey(jnp.asarray(seed, jnp.uint32)), stage)
+    u = jax.random.uniform(key, (k, chain.dof), dtype=dtype)
+    lo, hi = nominal_limits(chain, dtype)
+    return lo + (hi - lo) * u
+
+
+_INDEX_CACHE: dict = {}
+
+
+def default_seed_index(chain: Chain, ee: int = 0, *, n: int = 10_000, seed: int = 0,
+                       cache_path=None) -> SeedIndex:
+    """The kd-tree index over the thesis's RND10000 bank (random in-limit configurations,
+    cached on disk by :func:`jaxik.kdtree.seed_bank`), kept in memory per chain and
+    settings. Needs a concrete chain; inside a caller's ``jit`` it is built eagerly at trace
+    time (so ``jaxik.solve(chain, T, seeds="kdtree:1")`` works under ``jit`` when the chain
+    is a constant; pass ``bank=`` when the chain itself is a traced argument)."""
+    if not is_concrete(chain):
+        raise ValueError(
+            "bank: the kdtree strategy with a traced chain needs a seed index built outside "
+            "jit: pass bank=jaxik.multistart.default_seed_index(chain) (or a "
+            "jaxik.kdtree.SeedIndex / SeedBank)")
+    key = (chain_key(chain), int(ee), int(n), int(seed), str(cache_path),
+           str(jnp.result_type(float)))
+    if key not in _INDEX_CACHE:
+        with jax.ensure_compile_time_eval():
+            bank = seed_bank(chain, "random", n=n, seed=seed, ee=ee, cache_path=cache_path)
+            _INDEX_CACHE[key] = build_seed_index(bank, cache_path=cache_path)
+    return _INDEX_CACHE[key]
+
+
+def as_index(chain: Chain, bank, ee: int) -> SeedIndex:
+    """``bank`` (None: the default RND10000 index, a SeedBank or a SeedIndex) -> SeedIndex."""
+    if bank is None:
+        return default_seed_index(chain, ee)
+    if isinstance(bank, SeedIndex):
+        return bank
+    if isinstance(bank, SeedBank):
+        with jax.ensure_compile_time_eval():
+            return build_seed_index(bank)
+    raise ValueError(f"bank must be None, a jaxik.kdtree.SeedBank or SeedIndex, got "
+                     f"{type(bank).__name__}")
+
+
+def kdtree_starts(index: SeedIndex, T, k: int, dtype):
+    """The ``k`` bank configurations nearest each target ``T (N, 4, 4)``: ``(N, k, dof)``.
+    Invalid (NaN) targets look up the identity pose (their lanes report INVALID_TARGET)."""
+    if k > index.tree.n_points:
+        raise ValueError(f"seeds: k must be at most the bank size {index.tree.n_points}, "
+                         f"got {k}")
+    ok = jnp.all(jnp.isfinite(T), axis=(-2, -1))
+    Tq = jnp.where(ok[:, None, None], T, jnp.eye(4, dtype=T.dtype))
+    return lookup(index, Tq, k)[0].astype(dtype)
+
+
+def midpose_core(Ta, Tb):
+    """The pose halfway between ``Ta`` and ``Tb``: positions averaged, orientation by slerp
+    ``R_a exp(log(R_a^T R_b) / 2)`` (no input checks)."""
+    Ra, Rb = Ta[..., :3, :3], Tb[..., :3, :3]
+    dR = jnp.swapaxes(Ra, -1, -2) @ Rb
+    R = Ra @ so3_exp(0.5 * so3_log(dR))
+    p = 0.5 * (Ta[..., :3, 3] + Tb[..., :3, 3])
+    top = jnp.concatenate([R, p[..., None]], -1)
+    bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], Ta.dtype), top.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], -2)
+
+
+def midpose(T_a, T_b):
+    """The pose halfway between ``T_a`` and ``T_b`` (``(..., 4, 4)``): positions averaged,
+    orientation by slerp, ``R_a exp(log(R_a^T R_b) / 2)``."""
+    Ta = check_targets(T_a, "T_a")
+    Tb = check_targets(T_b, "T_b")
+    return midpose_core(Ta, Tb.astype(Ta.dtype))

@@ -1,0 +1,166 @@
+"""Input checks and conversion shared by every IK entry point.
+
+Targets are validated once here: shape ``(..., 4, 4)``, finite, a rotation block that is
+orthonormal and right-handed up to :data:`ORTHONORMAL_TOL` (re-orthonormalised to the nearest
+rotation, so poses written to a file with 6 decimals are accepted) and last row
+``(0, 0, 0, 1)``. With concrete values a bad target raises a ValueError naming its index; under
+a caller's ``jit`` the same test turns it into a NaN pose that the solver reports as
+``Status.INVALID_TARGET`` with ``success=False`` (:func:`sanitize_targets`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..metrics.success import check_tolerances
+from .config import SolverConfig, make_config
+from .residual import metric_size
+
+__all__ = ["ORTHONORMAL_TOL", "check_targets", "sanitize_targets", "orthonormalize",
+           "default_q0", "prepare", "is_concrete", "check_int"]
+
+#: largest |R^T R - I| (and |last row - (0, 0, 0, 1)|) accepted in a target; rotations within
+#: it are replaced by the nearest rotation matrix
+ORTHONORMAL_TOL = 1e-4
+
+
+def is_concrete(*xs) -> bool:
+    """True when no argument is a jax tracer (values known: checks can run on the host)."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+def check_int(v, name: str, minimum: int = 0) -> int:
+    """A Python/numpy integer >= ``minimum`` (bools and floats refused, never truncated)."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or int(v) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
+    return int(v)
+
+
+def _cross(a, b):
+    return jnp.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def orthonormalize(R, iterations: int = 3):
+    """The nearest rotation to ``R (..., 3, 3)`` by the polar Newton iteration
+    ``R <- (R + R^-T) / 2`` (quadratic: 1e-4 -> 1e-8 -> 1e-16); ``R^-T`` from the cofactors."""
+    for _ in range(iterations):
+        c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+        cof = jnp.stack([_cross(c1, c2), _cross(c2, c0), _cross(c0, c1)], axis=-1)
+        det = jnp.sum(c0 * _cross(c1, c2), axis=-1)[..., None, None]
+        det = jnp.where(det == 0, 1.0, det)
+        R = 0.5 * (R + cof / det)
+    return R
+
+
+def _rigidity_error(T):
+    R = T[..., :3, :3]
+    RtR = jnp.einsum("...ji,...jk->...ik", R, R)
+    err = jnp.max(jnp.abs(RtR - jnp.eye(3, dtype=T.dtype)), axis=(-2, -1))
+    det = jnp.linalg.det(R)
+    bottom = jnp.max(jnp.abs(T[..., 3, :] - jnp.asarray([0, 0, 0, 1], T.dtype)), axis=-1)
+    finite = jnp.all(jnp.isfinite(T), axis=(-2, -1))
+    return finite, err, det, bottom
+
+
+def sanitize_targets(T):
+    """``T (..., 4, 4)`` -> (cleaned targets, valid mask). Valid targets get the nearest
+    rotation and an exact last row; invalid ones (non-finite, |R^T R - I| or the last row off
+    by more than :data:`ORTHONORMAL_TOL`, or a reflection) become all-NaN, which the solver
+    reports as ``Status.INVALID_TARGET``. Pure jax, usable under ``jit``."""
+    finite, err, det, bottom = _rigidity_error(jnp.where(jnp.isfinite(T), T, 0.0))
+    valid = finite & (err <= ORTHONORMAL_TOL) & (det > 0) & (bottom <= ORTHONORMAL_TOL)
+    R = orthonormalize(jnp.where(valid[..., None, None], T[..., :3, :3], jnp.eye(3, dtype=T.dtype)))
+    top = jnp.concatenate([R, T[..., :3, 3:4]], axis=-1)
+    last = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], T.dtype), T.shape[:-2] + (1, 4))
+    clean = jnp.concatenate([top, last], axis=-2)
+    clean = jnp.where(valid[..., None, None], clean, jnp.nan)
+    return clean, valid
+
+
+def check_targets(T_target, name: str = "T_target"):
+    """Validate target poses: shape (..., 4, 4) and a floating dtype; when the values are
+    concrete also finite with an orthonormal right-handed rotation (within
+    :data:`ORTHONORMAL_TOL`) and last row (0, 0, 0, 1), raising a ValueError naming the
+    first bad target. Returns the targets as a jax array (not yet re-orthonormalised)."""
+    T = jnp.asarray(T_target)
+    if not jnp.issubdtype(T.dtype, jnp.floating):
+        T = T.astype(jnp.result_type(float))
+    if T.ndim < 2 or T.shape[-2:] != (4, 4):
+        raise ValueError(f"{name} must have shape (..., 4, 4), got shape {tuple(T.shape)}")
+    if is_concrete(T) and T.size:
+        A = np.asarray(T, dtype=np.float64)
+        finite = np.isfinite(A).all(axis=(-2, -1))
+        if not finite.all():
+            idx = tuple(int(i) for i in np.argwhere(~finite)[0])
+            raise ValueError(f"{name} contains NaN or infinite values (first bad target at "
+                             f"index {idx})")
+        R = A[..., :3, :3]
+        err = np.abs(np.einsum("...ji,...jk->...ik", R, R) - np.eye(3)).max(axis=(-2, -1))
+        det = np.linalg.det(R)
+        bottom = np.abs(A[..., 3, :] - np.array([0, 0, 0, 1.0])).max(axis=-1)
+        bad = (err > ORTHONORMAL_TOL) | (det <= 0) | (bottom > ORTHONORMAL_TOL)
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(
+                f"{name} must hold homogeneous transforms with an orthonormal, right-handed "
+                f"rotation block and last row (0, 0, 0, 1) (up to {ORTHONORMAL_TOL:g}); the "
+                f"target at index {idx} is not (|R^T R - I| = {float(err[idx]):.3g}, det = "
+                f"{float(det[idx]):.3g}, last row off by {float(bottom[idx]):.3g})")
+    return T
+
+
+def default_q0(chain: Chain):
+    """The thesis's reference start (6.1.11): ``q0 = q_l + 0.3 (q_h - q_l)`` (nominal limits
+    for unbounded joints). Works for a chain whose limits are traced."""
+    if not is_concrete(chain.lower, chain.upper):
+        lo = jnp.where(jnp.isfinite(chain.lower), chain.lower, -np.pi)
+        hi = jnp.where(jnp.isfinite(chain.upper), chain.upper, np.pi)
+        return lo + 0.3 * (hi - lo)
+    lo, hi = chain.nominal_limits()
+    return lo + 0.3 * (hi - lo)
+
+
+def prepare(chain: Chain, T_target, q0, config, overrides):
+    """Validate and convert the inputs of an IK entry point.
+
+    Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``."""
+    if not isinstance(chain, Chain):
+        raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
+    cfg = make_config(config, **overrides)
+    if not isinstance(cfg, SolverConfig):  # pragma: no cover - make_config guarantees it
+        raise TypeError("config")
+    T = check_targets(T_target)
+    dtype = T.dtype
+    lead = T.shape[:-2]
+    if q0 is None:
+        q0 = jnp.asarray(default_q0(chain), dtype)
+    q0 = jnp.asarray(q0)
+    if not jnp.issubdtype(q0.dtype, jnp.floating):
+        q0 = q0.astype(dtype)
+    q0 = q0.astype(dtype)
+    if q0.ndim == 0 or q0.shape[-1] != chain.dof:
+        raise ValueError(f"q0 must have shape (dof,) or (..., dof) with dof={chain.dof} for "
+                         f"chain {chain.name!r}, got shape {tuple(q0.shape)}")
+    try:
+        q0 = jnp.broadcast_to(q0, lead + (chain.dof,))
+    except ValueError:
+        raise ValueError(f"q0 of shape {tuple(q0.shape)} does not broadcast to the targets' "
+                         f"leading shape {lead} + ({chain.dof},)") from None
+    if is_concrete(q0) and q0.size and not np.isfinite(np.asarray(q0)).all():
+        raise ValueError("q0 contains NaN or infinite values")
+    cfg.validate(chain, metric_size(cfg.metric))
+    if is_concrete(cfg.pos_tol, cfg.rot_tol):
+        check_tolerances(dtype, cfg.pos_tol, cfg.rot_tol)
+    cfg = cfg.cast(dtype)
+    N = math.prod(lead)
+    T = T.reshape((N, 4, 4))
+    if N:
+        T, _ = sanitize_targets(T)
+    return T, q0.reshape((N, chain.dof)), cfg, lead
