@@ -17,8 +17,11 @@ import pytest
 
 import jaxik
 from jaxik.chain import Chain
-from jaxik.solvers import SolverConfig, Status, parse_config, solve, solve_batch
-from jaxik.solvers import api as solver_api
+from jaxik import solve, solve_batch
+from jaxik.multistart import api as solver_api
+from jaxik.multistart import host as host_runner
+from jaxik.solvers import inputs as solver_inputs
+from jaxik.solvers import SolverConfig, Status, parse_config
 
 PA10_DH = [(0, 0, 0, 0), (0, -90, 0, 0), (0, 90, 0, 450), (0, -90, 0, 0), (0, 90, 0, 500),
            (0, -90, 0, 0), (0, 90, 0, 80)]
@@ -172,9 +175,9 @@ def test_strict_criterion_float64(chain, targets):
 def _iterate(chain, T, key, n, **kw):
     """State after exactly n driver iterations (the result reports the best state visited,
     which need not be the last one)."""
-    Tf, q0, cfg, _ = solver_api.prepare(chain, T[None], None, key, kw)
-    s = solver_api._init_core(chain, cfg, Tf, q0)
-    s = solver_api._run_core(chain, cfg, Tf, s, jnp.asarray(n, jnp.int32))
+    Tf, q0, cfg, _ = solver_inputs.prepare(chain, T[None], None, key, kw)
+    s = host_runner._init_core(chain, cfg, Tf, q0)
+    s = host_runner._run_core(chain, cfg, Tf, s, jnp.asarray(n, jnp.int32))
     assert int(s.it[0]) == n
     return np.asarray(s.q[0])
 
@@ -183,7 +186,7 @@ def test_iterations_match_numpy(chain, targets):
     """Two JPI iterations and one DLS(CDF)-VJM(TM) iteration recomputed with numpy FK,
     finite-difference Jacobians and numpy linear algebra (eq. 3.22, 3.27, 3.49-3.50)."""
     T = targets[0][3]
-    q0 = solver_api.default_q0(chain)
+    q0 = solver_inputs.default_q0(chain)
     std = lambda q: (q + np.pi) % (2 * np.pi) - np.pi  # noqa: E731  standard angle (Alg. 1)
     # JPI, no mapping, k = 1: q1 = q0 - J^+ e
     e = np_residual(q0, T)
@@ -210,50 +213,37 @@ def test_iterations_match_numpy(chain, targets):
 
 # ---------------------------------------------------------------------- batching
 def test_alone_equals_batch_of_1000(chain, targets, default_result):
-    """Lanes never interact: permuting the batch permutes the results bitwise. Alone vs in a
-    batch of 1000 (different compiled vector code, so last bits may differ): identical
-    success and iterations, q within 1e-9, for targets that converge without wandering;
-    over all targets the outcomes agree for the vast majority (the iterations of a lane
-    that wanders amplify 1e-16 differences; see jaxik.solvers.api.pad_size)."""
+    """A target's answer does not depend on its batch: every field of a target solved alone,
+    inside a permuted batch of 1000, or by solve_batch (host rounds, compaction, chunks) is
+    bitwise the one of the batch of 1000 (the solver's sums run in a fixed order)."""
     T = targets[0]
     big = default_result
-    its = np.asarray(big.iterations)
-    calm = np.flatnonzero(np.asarray(big.success) & (its <= 15))
-    for i in calm[[0, 5, 50, 200]]:
+    for i in [0, 5, 50, 200, 999]:
         one = solve(chain, T[i])
         assert one.q.shape == (7,)
-        np.testing.assert_allclose(np.asarray(one.q), np.asarray(big.q[i]), rtol=0, atol=1e-9)
-        assert int(one.iterations) == its[i] and bool(one.success)
+        for f, a, b in zip(big._fields, one, big):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i], err_msg=f)
     perm = np.random.default_rng(0).permutation(1000)
     pr = solve(chain, T[perm])
-    np.testing.assert_array_equal(np.asarray(pr.q), np.asarray(big.q)[perm])
-    np.testing.assert_array_equal(np.asarray(pr.iterations), its[perm])
-    # solve_batch (rounds of 7 iterations, refills, tail compaction) = solve
-    sb = solve_batch(chain, T[:304], chunk_size=128, round_iters=7, min_chunk=128)
-    ref = solve(chain, T[:304])
-    same = np.all(np.abs(sb.q - np.asarray(ref.q)) <= 1e-9, axis=1)
-    assert same.mean() >= 0.8
-    both = np.asarray(ref.success) & (np.asarray(ref.iterations) <= 15)
-    assert np.all(same[both])
-    np.testing.assert_array_equal(sb.iterations[both], np.asarray(ref.iterations)[both])
-    assert abs(sb.success.mean() - float(ref.success.mean())) <= 0.05
+    for f, a, b in zip(big._fields, pr, big):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[perm], err_msg=f)
+    sb = solve_batch(chain, T[:304], chunk_size=128, round_iters=7)
+    for f, a, b in zip(big._fields, sb, big):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:304], err_msg=f)
 
 
-def test_solve_batch_shapes_progress_restarts(chain):
+def test_solve_batch_shapes_progress(chain):
     q = chain.random_q((6, 20), seed=11)
     T = np.asarray(jaxik.fk(chain, q))
     calls = []
     r = solve_batch(chain, T, chunk_size=64, round_iters=10, progress=calls.append)
     assert r.q.shape == (6, 20, 7) and r.success.shape == (6, 20)
-    assert calls and calls[-1]["finished"] == 120 and calls[-1]["total"] == 120
-    # random restarts never lose a success and count the iterations of all trials
-    rr = solve_batch(chain, T, chunk_size=64, round_iters=10, restarts=3, seed=5)
-    assert np.all(rr.success[r.success])
-    assert rr.success.mean() >= r.success.mean()
-    failed_first = ~r.success
-    assert np.all(rr.iterations[failed_first] > 60)
+    assert calls and calls[-1]["done"] == 120 and calls[-1]["total"] == 120
+    assert calls[-1]["solved"] == int(np.sum(r.success))
     with pytest.raises(ValueError, match="round_iters"):
         solve_batch(chain, T, round_iters=0)
+    with pytest.raises(ValueError, match="chunk_size"):
+        solve_batch(chain, T, chunk_size=0)
 
 
 # ---------------------------------------------------------------------- jit / vmap / dtypes

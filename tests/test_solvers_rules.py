@@ -245,7 +245,8 @@ def test_obstacle_and_secondary_task_shape_the_solution(ch, arm_targets):
 def test_cli_target_files(tmp_path):
     import argparse
 
-    from jaxik.solvers.cli import add_solve_parser, load_targets, quat_to_matrix
+    from jaxik.cli.solve import add_solve_parser
+    from jaxik.cli.targets import load_targets, quat_to_matrix
 
     ch = arm()
     T = np.asarray(jaxik.fk(ch, ch.random_q(5, seed=1)))

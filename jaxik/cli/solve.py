@@ -20,7 +20,7 @@ import numpy as np
 from .model import add_model_args, load_model
 from .targets import FORMATS, load_targets
 
-__all__ = ["add_solve_parser", "run_solve", "check_out_path", "as_result"]
+__all__ = ["add_solve_parser", "run_solve", "check_out_path"]
 
 
 def _int_at_least(lo: int):
@@ -92,21 +92,6 @@ def check_out_path(path: str) -> str:
     return path
 
 
-def as_result(res):
-    """``res`` as a :class:`jaxik.solvers.result.IKResult` with every multi-start field
-    (results without them are a single start: trial 0 and stage 0 where solved, else -1)."""
-    from ..solvers.result import IKResult
-
-    if isinstance(res, IKResult):
-        return res
-    ok = np.asarray(res.success, dtype=bool)
-    solved_or_none = np.where(ok, 0, -1).astype(np.int32)
-    extra = dict(trial=solved_or_none, n_trials=np.ones(ok.shape, np.int32),
-                 stage=solved_or_none)
-    return IKResult(**{f: np.asarray(getattr(res, f)) if hasattr(res, f) else extra[f]
-                       for f in IKResult._fields})
-
-
 def _write(path: str, chain, res, T) -> None:
     names = list(chain.active_joint_names)
     df = res.to_dataframe(joint_names=names)
@@ -147,19 +132,26 @@ def run_solve(args) -> int:
             over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
         cfg = make_config(args.config, **over)
         t0 = time.perf_counter()
-        extra = {"restarts": args.restarts} if args.restarts else {}
+        seeds, extra = args.seeds, {}
+        if args.restarts:
+            if seeds:
+                raise ValueError("--restarts and --seeds cannot be combined: --seeds decides "
+                                 "the starting points")
+            # q0, then up to K random starts of the full MNI each, for the unsolved targets
+            seeds = f"serial:{args.restarts + 1}"
+            extra["iters_per_trial"] = int(np.asarray(cfg.max_iters))
         raw = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
-                                progress=not args.quiet, seeds=args.seeds, **extra)
+                                progress=not args.quiet, seeds=seeds, **extra)
         dt = time.perf_counter() - t0
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
-    res = as_result(raw)
+    res = raw
     df = res.to_dataframe(joint_names=chain.active_joint_names)
     n = len(T)
     it = df["iterations"].to_numpy()
     print(f"robot {chain.name} ({chain.dof} dof), {n} targets, config {cfg.name}"
           f"{' (strict)' if args.strict else ''}"
-          f"{f', seeds {raw.strategy}' if args.seeds and hasattr(raw, 'strategy') else ''}")
+          f"{f', seeds {args.seeds}' if args.seeds else ''}")
     print(f"success {100 * df['success'].mean():.2f} %  (pose reached "
           f"{100 * df['reached'].mean():.2f} %, in range {100 * df['in_range'].mean():.2f} %)")
     print(f"time {dt:.2f} s incl. compilation, {n / dt:,.0f} solves/s")

@@ -84,14 +84,32 @@ def sanitize_targets(T):
     return clean, valid
 
 
+def _real_array(x, name):
+    """``x`` as a real floating jax array, or a ValueError naming the argument."""
+    if x is None or isinstance(x, (str, bytes)):
+        raise ValueError(f"{name} must be an array of numbers, got {x!r}")
+    if not isinstance(x, jax.core.Tracer):
+        try:
+            a = np.asarray(x)
+        except Exception as exc:  # ragged nested lists and the like
+            raise ValueError(f"{name} must be an array of numbers ({exc})") from None
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"{name} must hold real numbers, got dtype {a.dtype}")
+    elif not (jnp.issubdtype(x.dtype, jnp.floating) or jnp.issubdtype(x.dtype, jnp.integer)
+              or x.dtype == jnp.bool_):
+        raise ValueError(f"{name} must hold real numbers, got dtype {x.dtype}")
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
 def check_targets(T_target, name: str = "T_target"):
     """Validate target poses: shape (..., 4, 4) and a floating dtype; when the values are
     concrete also finite with an orthonormal right-handed rotation (within
     :data:`ORTHONORMAL_TOL`) and last row (0, 0, 0, 1), raising a ValueError naming the
     first bad target. Returns the targets as a jax array (not yet re-orthonormalised)."""
-    T = jnp.asarray(T_target)
-    if not jnp.issubdtype(T.dtype, jnp.floating):
-        T = T.astype(jnp.result_type(float))
+    T = _real_array(T_target, name)
     if T.ndim < 2 or T.shape[-2:] != (4, 4):
         raise ValueError(f"{name} must have shape (..., 4, 4), got shape {tuple(T.shape)}")
     if is_concrete(T) and T.size:
@@ -141,10 +159,7 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
     lead = T.shape[:-2]
     if q0 is None:
         q0 = jnp.asarray(default_q0(chain), dtype)
-    q0 = jnp.asarray(q0)
-    if not jnp.issubdtype(q0.dtype, jnp.floating):
-        q0 = q0.astype(dtype)
-    q0 = q0.astype(dtype)
+    q0 = _real_array(q0, "q0").astype(dtype)
     if q0.ndim == 0 or q0.shape[-1] != chain.dof:
         raise ValueError(f"q0 must have shape (dof,) or (..., dof) with dof={chain.dof} for "
                          f"chain {chain.name!r}, got shape {tuple(q0.shape)}")
