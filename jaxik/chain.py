@@ -29,8 +29,8 @@ from typing import Any, Iterable, Sequence
 import jax
 import numpy as np
 
-from .dh import ANGLE_UNITS, LENGTH_UNITS, dh_joint_specs, scale_translation, unit_scale
-from .joints import FIXED, KINDS, PRISMATIC, REVOLUTE, JointSpec, nearest_first
+from .dh import LENGTH_UNITS, dh_joint_specs, scale_translation, unit_scale
+from .joints import FIXED, PRISMATIC, REVOLUTE, JointSpec, check_joint
 from .joints import as_point as _point
 from .joints import as_transform as _transform
 from .joints import entries as _triples
@@ -43,10 +43,11 @@ class Chain:
     """A kinematic chain or tree. Build it with :meth:`from_dh`, :meth:`from_urdf`,
     :meth:`from_joints` or :func:`jaxik.load_robot`.
 
-    Static fields (part of the jit cache key): ``name``, ``kinds``, ``parents``,
+    Static fields (part of the jit cache key): ``kinds``, ``parents``,
     ``joint_names`` (one per row, fixed rows included), ``link_names``, ``limited``,
     ``ee_rows``/``ee_names`` (end-effectors: the row each one is rigidly attached to, -1 for
-    the base) and ``point_rows``/``point_names`` (task points).
+    the base) and ``point_rows``/``point_names`` (task points); names resolve to indices at
+    trace time. The chain's own ``name`` is a label outside the cache key (no recompiles).
 
     Array fields: ``pre``, ``post`` (rows x 4 x 4), ``lower``, ``upper`` (dof,), ``base`` (4x4,
     pose of the chain base in the world frame), ``tools`` (n_ee x 4 x 4, end-effector offsets)
@@ -179,43 +180,17 @@ class Chain:
         kinds, parents, names, links, limited = [], [], [], [], []
         pre, post, lower, upper = [], [], [], []
         for i, j in enumerate(joints):
-            if not isinstance(j, JointSpec):
-                raise ValueError(f"joints[{i}] must be a JointSpec, got {type(j).__name__}")
-            if not isinstance(j.name, str) or not j.name:
-                raise ValueError(f"joints[{i}]: name must be a non-empty string, got {j.name!r}")
-            if j.kind not in KINDS:
-                raise ValueError(f"joint {j.name!r}: kind must be one of "
-                                 f"{nearest_first(j.kind, KINDS)} (nearest first), got {j.kind!r}")
-            if (isinstance(j.parent, bool) or not isinstance(j.parent, (int, np.integer))
-                    or not -1 <= int(j.parent) < i):
-                raise ValueError(f"joint {j.name!r}: parent index {j.parent!r} must refer to an "
-                                 f"earlier row (or -1 for the base)")
+            lim = check_joint(i, j)
             kinds.append(j.kind)
             parents.append(int(j.parent))
             names.append(j.name)
             links.append(str(j.link_name or j.name))
             pre.append(_transform(j.pre, f"joint {j.name!r} fixed transform (pre)"))
             post.append(_transform(j.post, f"joint {j.name!r} fixed transform (post)"))
-            if j.kind != FIXED:
-                try:
-                    lo, hi = float(j.lower), float(j.upper)
-                except (TypeError, ValueError):
-                    raise ValueError(f"joint {j.name!r}: limits must be numbers, got lower="
-                                     f"{j.lower!r}, upper={j.upper!r}") from None
-                if np.isnan(lo) or np.isnan(hi):
-                    raise ValueError(f"joint {j.name!r}: limits must not be NaN "
-                                     f"(use -inf/inf for an unlimited joint)")
-                if lo > hi:
-                    raise ValueError(f"joint {j.name!r}: lower limit {lo} is greater than upper "
-                                     f"limit {hi}")
-                if lo == np.inf or hi == -np.inf:
-                    raise ValueError(f"joint {j.name!r}: limits [{lo}, {hi}] leave no value")
-                if not isinstance(j.limited, (bool, np.bool_)):
-                    raise ValueError(f"joint {j.name!r}: limited must be True or False, got "
-                                     f"{j.limited!r}")
-                lower.append(lo)
-                upper.append(hi)
-                limited.append(bool(j.limited) and np.isfinite(lo) and np.isfinite(hi))
+            if lim is not None:
+                lower.append(lim[0])
+                upper.append(lim[1])
+                limited.append(lim[2])
         if not lower:
             raise ValueError("a chain needs at least one revolute or prismatic joint; all rows "
                              "are fixed")
@@ -381,12 +356,38 @@ class Chain:
         return lo + (hi - lo) * rng.random(shape + (self.dof,))
 
 
-jax.tree_util.register_dataclass(
-    Chain,
-    data_fields=["pre", "post", "lower", "upper", "base", "tools", "points"],
-    meta_fields=["name", "kinds", "parents", "joint_names", "link_names", "limited",
-                 "ee_rows", "ee_names", "point_rows", "point_names"],
-)
+_DATA_FIELDS = ("pre", "post", "lower", "upper", "base", "tools", "points")
+_META_FIELDS = ("kinds", "parents", "joint_names", "link_names", "limited", "ee_rows",
+                "ee_names", "point_rows", "point_names")
+
+
+class _Label:
+    """A chain's ``name`` in its static pytree data, equal to every other label."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value):
+        self.value = value
+
+    def __eq__(self, other):
+        return isinstance(other, _Label)
+
+    def __hash__(self):
+        return 0
+
+
+def _flatten(c: Chain):
+    children = tuple(getattr(c, f) for f in _DATA_FIELDS)
+    return children, (_Label(c.name),) + tuple(getattr(c, f) for f in _META_FIELDS)
+
+
+def _unflatten(aux, children):
+    kw = dict(zip(_DATA_FIELDS, children))
+    kw.update(zip(_META_FIELDS, aux[1:]))
+    return Chain(name=aux[0].value, **kw)
+
+
+jax.tree_util.register_pytree_node(Chain, _flatten, _unflatten)
 
 
 def _frozen(chain: Chain) -> Chain:

@@ -16,8 +16,8 @@ import numpy as np
 
 from . import transforms as tf
 
-__all__ = ["JointSpec", "REVOLUTE", "PRISMATIC", "FIXED", "KINDS", "nearest_first", "as_transform",
-           "as_point", "entries"]
+__all__ = ["JointSpec", "REVOLUTE", "PRISMATIC", "FIXED", "KINDS", "nearest_first",
+           "check_joint", "as_transform", "as_point", "entries"]
 
 REVOLUTE = "revolute"
 PRISMATIC = "prismatic"
@@ -82,3 +82,39 @@ def entries(items, what: str, fields: str) -> list[tuple]:
             raise ValueError(f"each entry of {what} must be a ({fields}) tuple, got {it!r}")
         out.append(tuple(it))
     return out
+
+
+def check_joint(i: int, j: "JointSpec"):
+    """Validate row ``i`` of a chain: a :class:`JointSpec` with a name, a known kind, an
+    earlier parent and (for a moving joint) numeric, ordered limits. Returns ``(lower, upper,
+    limited)`` for a moving joint, None for a fixed row; ValueError naming the joint."""
+    if not isinstance(j, JointSpec):
+        raise ValueError(f"joints[{i}] must be a JointSpec, got {type(j).__name__}")
+    if not isinstance(j.name, str) or not j.name:
+        raise ValueError(f"joints[{i}]: name must be a non-empty string, got {j.name!r}")
+    if j.kind not in KINDS:
+        raise ValueError(f"joint {j.name!r}: kind must be one of "
+                         f"{nearest_first(j.kind, KINDS)} (nearest first), got {j.kind!r}")
+    if (isinstance(j.parent, bool) or not isinstance(j.parent, (int, np.integer))
+            or not -1 <= int(j.parent) < i):
+        raise ValueError(f"joint {j.name!r}: parent index {j.parent!r} must refer to an "
+                         f"earlier row (or -1 for the base)")
+    if j.kind == FIXED:
+        return None
+    try:
+        lo, hi = float(j.lower), float(j.upper)
+    except (TypeError, ValueError):
+        raise ValueError(f"joint {j.name!r}: limits must be numbers, got lower="
+                         f"{j.lower!r}, upper={j.upper!r}") from None
+    if np.isnan(lo) or np.isnan(hi):
+        raise ValueError(f"joint {j.name!r}: limits must not be NaN "
+                         f"(use -inf/inf for an unlimited joint)")
+    if lo > hi:
+        raise ValueError(f"joint {j.name!r}: lower limit {lo} is greater than upper "
+                         f"limit {hi}")
+    if lo == np.inf or hi == -np.inf:
+        raise ValueError(f"joint {j.name!r}: limits [{lo}, {hi}] leave no value")
+    if not isinstance(j.limited, (bool, np.bool_)):
+        raise ValueError(f"joint {j.name!r}: limited must be True or False, got "
+                         f"{j.limited!r}")
+    return lo, hi, bool(j.limited) and bool(np.isfinite(lo)) and bool(np.isfinite(hi))

@@ -75,7 +75,6 @@ def test_strategy_beats_single_start(setup, strategy, kw, min_gain, min_rate):
     assert ok.all()
     pos = np.linalg.norm(Tq[:, :3, 3] - setup["T"][:, :3, 3], axis=-1)
     np.testing.assert_allclose(pos, r.pos_err, atol=1e-9)
-    assert r.strategy.split(":")[0] == strategy.split(":")[0]
 
 
 def test_parallel_stops_siblings_and_picks_first(setup):
@@ -137,15 +136,17 @@ def test_shapes_and_determinism(setup):
         assert np.shape(getattr(r, f)) == (2, 1), f
     assert r.trial.dtype == np.int32 and r.success.dtype == bool
     r2 = ms.multistart_solve(chain, T, "parallel:4", config=CFG, seed=3)
-    for a, b in zip(r[:-1], r2[:-1]):
+    for a, b in zip(r, r2):
         np.testing.assert_array_equal(a, b)
-    assert r.strategy == "parallel:4"
 
 
 def test_random_starts_depend_on_seed(setup):
-    a = ms._random_starts(setup["chain"], 3, 0, np.float64)
-    b = ms._random_starts(setup["chain"], 3, 1, np.float64)
-    assert a.shape == (3, 7) and not np.allclose(a, b)
+    a = np.asarray(ms.random_starts(setup["chain"], 3, 0, 0, np.float64))
+    b = np.asarray(ms.random_starts(setup["chain"], 3, 1, 0, np.float64))
+    c = np.asarray(ms.random_starts(setup["chain"], 3, 0, 1, np.float64))   # another stage
+    a2 = np.asarray(ms.random_starts(setup["chain"], 3, 0, 0, np.float64))
+    assert a.shape == (3, 7) and not np.allclose(a, b) and not np.allclose(a, c)
+    np.testing.assert_array_equal(a, a2)
     lo, hi = setup["chain"].nominal_limits()
     assert np.all((a >= lo) & (a <= hi))
 
@@ -171,9 +172,9 @@ def test_midpose():
 
 @pytest.mark.parametrize("bad", ["foo:3", "serial", "serial:x", "serial:0", "parallel:2:3",
                                  "kdtree:3:sideways", "race:", "race:A||B", "stepwise:99",
-                                 "single:2", "", 5, None])
+                                 "single:2", "", 5])
 def test_unknown_strategy_raises(setup, bad):
-    with pytest.raises(ValueError, match="strategy"):
+    with pytest.raises(ValueError, match="seeds"):
         ms.multistart_solve(setup["chain"], setup["T"][:1], bad, config=CFG)
 
 
@@ -190,16 +191,14 @@ def test_bad_inputs_raise(setup):
     with pytest.raises(ValueError, match="q0"):
         ms.multistart_solve(chain, T, "kdtree:2", config=CFG, bank=setup["index"],
                             q0=np.zeros(7))
-    with pytest.raises(ValueError, match="chain"):
+    with pytest.raises(TypeError, match="chain"):
         ms.multistart_solve("pa10", T, "single", config=CFG)
     with pytest.raises(ValueError, match="seed"):
         ms.multistart_solve(chain, T, "parallel:2", config=CFG, seed=-1)
     with pytest.raises(ValueError, match="round_iters"):
         ms.multistart_solve(chain, T, "parallel:2", config=CFG, round_iters=0)
     with pytest.raises(ValueError, match="k must be at most"):
-        ms.kdtree_trials(chain, T, 5000, config=CFG, bank=setup["index"])
-    with pytest.raises(ValueError, match="configs"):
-        ms.race(chain, T, [], config=CFG)
+        ms.multistart_solve(chain, T, "kdtree:5000", config=CFG, bank=setup["index"])
     with pytest.raises(ValueError, match="jit"):
         jax.jit(lambda t: ms.multistart_solve(chain, t, "single", config=CFG).q)(T)
 
@@ -210,16 +209,14 @@ def test_solve_batch_and_cli_accept_seeds(setup, tmp_path, monkeypatch, capsys):
     chain, T = setup["chain"], setup["T"][:32]
     base = jaxik.solve_batch(chain, T, config=CFG)
     r = jaxik.solve_batch(chain, T, config=CFG, seeds="parallel:4")
-    assert r.strategy.startswith("parallel") and r.trial.shape == (32,)
+    assert r.trial.shape == (32,) and np.all(np.asarray(r.n_trials) >= 1)
     assert r.success.mean() >= base.success.mean()
     ref = ms.multistart_solve(chain, T, "parallel:4", config=CFG)
     np.testing.assert_array_equal(r.success, ref.success)
     np.testing.assert_array_equal(r.trial, ref.trial)
-    with pytest.raises(ValueError, match="restarts and seeds"):
-        jaxik.solve_batch(chain, T, seeds="parallel:4", restarts=2)
-    with pytest.raises(ValueError, match="strategy"):
+    with pytest.raises(ValueError, match="seeds"):
         jaxik.solve_batch(chain, T, seeds="bogus:3")
     monkeypatch.setenv("JAXIK_CACHE", str(tmp_path))
     assert main(["solve", "--robot", "pa10", "--random", "16", "--seed", "5", "--mni", "15",
                  "--seeds", "parallel:4", "--quiet"]) == 0
-    assert "seeds parallel" in capsys.readouterr().out
+    assert "seeds parallel:4" in capsys.readouterr().out

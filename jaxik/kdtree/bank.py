@@ -35,8 +35,8 @@ import numpy as np
 
 from ..chain import Chain
 from ..kinematics import fk
-from .features import _check_orientation, _check_weight, pose_features
-from .query import DEFAULT_LANES, _check_k, query
+from .features import check_orientation, check_weight, pose_features
+from .query import DEFAULT_LANES, check_k, query
 from .tree import KDTree, build, load, save
 
 __all__ = ["SeedBank", "SeedIndex", "cache_dir", "chain_key", "random_configurations",
@@ -237,8 +237,8 @@ def build_seed_index(bank: SeedBank, orientation: str = "matrix", weight=0.1, *,
     by the bank key and the feature and tree settings."""
     if not isinstance(bank, SeedBank):
         raise ValueError(f"bank must be a SeedBank, got {type(bank).__name__}")
-    _check_orientation(orientation)
-    w = float(_check_weight(weight))
+    check_orientation(orientation)
+    w = float(check_weight(weight))
     key = hashlib.sha256(repr((bank.key, orientation, w, split, leaf_size)).encode()) \
         .hexdigest()[:32]
     path = cache_dir(cache_path) / f"tree-{key}.npz"
@@ -266,7 +266,7 @@ def lookup(index: SeedIndex, T_target, k: int = 1, *, lanes: int | None = DEFAUL
     nearest first (exact k-NN; ties broken by the lower bank index)."""
     if not isinstance(index, SeedIndex):
         raise ValueError(f"index must be a SeedIndex, got {type(index).__name__}")
-    k = _check_k(k, index.tree.n_points)
+    k = check_k(k, index.tree.n_points)
     T = jnp.asarray(T_target)
     if T.ndim < 2 or T.shape[-2:] != (4, 4):
         raise ValueError(f"T_target must have shape (..., 4, 4), got shape {tuple(T.shape)}")

@@ -34,16 +34,16 @@ _DIMS = {"matrix": 12, "quaternion": 7, "none": 3}
 
 def feature_dim(orientation: str = "matrix") -> int:
     """Length of the feature vector for ``orientation``."""
-    _check_orientation(orientation)
+    check_orientation(orientation)
     return _DIMS[orientation]
 
 
-def _check_orientation(orientation):
+def check_orientation(orientation):
     if orientation not in ORIENTATIONS:
         raise ValueError(f"orientation must be one of {ORIENTATIONS}, got {orientation!r}")
 
 
-def _check_weight(weight):
+def check_weight(weight):
     w = jnp.asarray(weight)
     if w.ndim != 0:
         raise ValueError(f"weight must be a scalar, got shape {tuple(w.shape)}")
@@ -92,13 +92,13 @@ def pose_features(T, orientation: str = "matrix", weight=0.1):
     Pure jax: broadcasts over leading axes, works under ``jit``/``vmap``; ``weight`` is an
     array argument, so changing it does not recompile.
     """
-    _check_orientation(orientation)
+    check_orientation(orientation)
     T = jnp.asarray(T)
     if T.ndim < 2 or T.shape[-2:] != (4, 4):
         raise ValueError(f"T must have shape (..., 4, 4), got shape {tuple(T.shape)}")
     if not jnp.issubdtype(T.dtype, jnp.floating):
         T = T.astype(jnp.result_type(float))
-    w = _check_weight(weight).astype(T.dtype)
+    w = check_weight(weight).astype(T.dtype)
     p = T[..., :3, 3]
     if orientation == "none":
         return p

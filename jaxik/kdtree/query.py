@@ -258,7 +258,7 @@ def _query_flat(tree, xs, k, lanes):
 
 
 # ---------------------------------------------------------------------- checks
-def _check_k(k, n: int, what: str = "k") -> int:
+def check_k(k, n: int, what: str = "k") -> int:
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
         raise ValueError(f"{what} must be a Python int (static), got {k!r}")
     if not 1 <= int(k) <= n:
@@ -301,7 +301,7 @@ def query(tree: KDTree, x, k: int = 1, *, lanes: int | None = DEFAULT_LANES):
     """
     if not isinstance(tree, KDTree):
         raise ValueError(f"tree must be a jaxik.kdtree.KDTree, got {type(tree).__name__}")
-    k = _check_k(k, tree.n_points)
+    k = check_k(k, tree.n_points)
     lanes = _check_count(lanes, "lanes")
     x = _check_x(x, tree.dim, _dtype(tree))
     lead = x.shape[:-1]
@@ -340,7 +340,7 @@ def brute_force(points, x, k: int = 1, *, batch_size: int | None = None):
         p = p.astype(jnp.result_type(float))
     if dt is not None:
         p = p.astype(dt)
-    k = _check_k(k, p.shape[0])
+    k = check_k(k, p.shape[0])
     batch_size = _check_count(batch_size, "batch_size")
     x = _check_x(x, p.shape[1], p.dtype)
     lead = x.shape[:-1]

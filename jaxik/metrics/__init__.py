@@ -23,7 +23,8 @@ sin-vector at a half turn, ``DiNoQu`` for two half turns, single-axis ``AxInPr``
 
 from __future__ import annotations
 
-from .base import (Combined, Metric, MultiFrame, OrientationMetric, PositionMetric, Weighted,
+from .weighted import Weighted
+from .base import (Combined, Metric, MultiFrame, OrientationMetric, PositionMetric,
                    check_poses)
 from .jacobians import (error_and_jacobian, error_jacobian, pose_jacobian, residual,
                         task_jacobian)

@@ -39,9 +39,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .constraints import NOTHING, POSITION, ROTATION, Constraints
+from .constraints import NOTHING, POSITION, ROTATION
 
-__all__ = ["Metric", "PositionMetric", "OrientationMetric", "Combined", "Weighted",
+__all__ = ["Metric", "PositionMetric", "OrientationMetric", "Combined",
            "MultiFrame", "check_poses", "guard_tol", "register_metric"]
 
 
@@ -99,6 +99,9 @@ class Metric(abc.ABC):
 
     #: frames consumed from the pose arrays (1, or n for :class:`MultiFrame`)
     n_frames = 1
+    #: True for the wrappers (MultiFrame, Weighted) that cannot be parts of a Combined or
+    #: MultiFrame
+    wraps = False
 
     def _groups(self) -> tuple:
         """``((start, stop, Constraints), ...)`` over the residual entries of a single-frame
@@ -241,7 +244,7 @@ class Combined(Metric):
         if not parts:
             raise ValueError("parts must contain at least one metric")
         for p in parts:
-            if not isinstance(p, Metric) or isinstance(p, (MultiFrame, Weighted)):
+            if not isinstance(p, Metric) or p.wraps:
                 raise ValueError(f"parts must be single-frame metrics, got {p!r} (wrap a "
                                  f"Combined in Weighted or MultiFrame instead)")
         object.__setattr__(self, "parts", parts)
@@ -278,6 +281,8 @@ class MultiFrame(Metric):
     (thesis 5: an end-effector is an ensemble of task points and task frames). Use position
     metrics for task points (their rotation blocks are ignored)."""
 
+    wraps = True
+
     parts: Tuple[Metric, ...]
 
     def __post_init__(self):
@@ -285,7 +290,7 @@ class MultiFrame(Metric):
         if not parts:
             raise ValueError("parts must contain at least one metric")
         for p in parts:
-            if not isinstance(p, Metric) or isinstance(p, (MultiFrame, Weighted)):
+            if not isinstance(p, Metric) or p.wraps:
                 raise ValueError(f"parts must be single-frame metrics, got {p!r}")
         object.__setattr__(self, "parts", parts)
 
@@ -329,125 +334,5 @@ class MultiFrame(Metric):
         return out
 
 
-@dataclasses.dataclass(frozen=True, eq=False, repr=False, init=False)
-class Weighted(Metric):
-    """``e = W f`` (thesis eq. 5.4): a weighting matrix ``W`` (``m x p``) applied to the
-    residual ``f`` of ``metric`` (size ``p``). A 1-D ``W`` of length ``p`` is a diagonal
-    weighting. ``W`` is an array pytree leaf (changing its values never recompiles), so pass a
-    ``Weighted`` metric to ``jit`` as an ordinary argument, not a static one (as a static
-    argument it is hashed by identity).
-
-    As the thesis notes, ``W f`` is an error vector (zero iff the poses are equal) only when
-    ``W`` has full column rank (diagonal: no zero weight); ``partial`` reports that.
-
-    Declared constraints: those of ``metric`` minus the groups every weight of which is zero
-    (:mod:`jaxik.metrics.constraints`). The success criterion evaluates that rule on the weight
-    values (also when they are traced); :attr:`constraints` applies it when ``W`` is concrete
-    and reports the structural declaration of ``metric`` otherwise."""
-
-    metric: Metric
-    W: jax.Array
-
-    def __init__(self, metric: Metric, W):
-        if not isinstance(metric, Metric) or isinstance(metric, Weighted):
-            raise ValueError(f"metric must be an unweighted jaxik metric, got {metric!r}")
-        if not isinstance(W, jax.core.Tracer):
-            try:
-                W = jnp.asarray(W)
-            except TypeError as err:
-                raise ValueError(f"W must be an array of weights, got {type(W).__name__}") \
-                    from err
-        if not jnp.issubdtype(W.dtype, jnp.floating):
-            W = W.astype(jnp.result_type(float))
-        if W.ndim == 1:
-            if W.shape[0] != metric.size:
-                raise ValueError(f"W (diagonal) must have length {metric.size} (the size of "
-                                 f"{metric.key!r}), got shape {tuple(W.shape)}")
-        elif W.ndim == 2:
-            if W.shape[1] != metric.size or W.shape[0] < 1:
-                raise ValueError(f"W must have shape (m, {metric.size}) for {metric.key!r}, "
-                                 f"got shape {tuple(W.shape)}")
-        else:
-            raise ValueError(f"W must be a vector or a matrix, got shape {tuple(W.shape)}")
-        if not isinstance(W, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(W))):
-            raise ValueError("W contains NaN or infinite entries")
-        object.__setattr__(self, "metric", metric)
-        object.__setattr__(self, "W", W)
-
-    @property
-    def n_frames(self) -> int:
-        return self.metric.n_frames
-
-    @property
-    def key(self) -> str:
-        return f"W*({self.metric.key})"
-
-    @property
-    def size(self) -> int:
-        return self.metric.size if self.W.ndim == 1 else int(self.W.shape[0])
-
-    def constraint_groups(self) -> tuple:
-        return self.metric.constraint_groups()
-
-    def group_active(self, groups) -> tuple:
-        """A group is in effect iff some weight acting on its entries is nonzero (for a matrix
-        ``W``: some entry of its columns ``start:stop``)."""
-        W = self.W
-        out = []
-        for _, a, b, _ in groups:
-            cols = W[a:b] if W.ndim == 1 else W[:, a:b]
-            out.append(jnp.any(cols != 0))
-        return tuple(out)
-
-    @property
-    def frame_constraints(self) -> tuple:
-        if isinstance(self.W, jax.core.Tracer):
-            return self.metric.frame_constraints
-        groups = self.constraint_groups()
-        out = [NOTHING] * self.n_frames
-        for (f, _, _, c), on in zip(groups, self.group_active(groups)):
-            if bool(on):
-                out[f] = out[f] | c
-        return tuple(out)
-
-    @property
-    def partial(self) -> bool:
-        if self.metric.partial:
-            return True
-        if isinstance(self.W, jax.core.Tracer):
-            return False
-        W = np.asarray(self.W, dtype=np.float64)
-        if W.ndim == 1:
-            return bool(np.any(W == 0))
-        return bool(np.linalg.matrix_rank(W) < W.shape[1])
-
-    def _evaluate(self, Ta, Tt):
-        f = self.metric._evaluate(Ta, Tt)
-        W = self.W.astype(f.dtype)
-        if W.ndim == 1:
-            return f * W
-        return jnp.einsum("ij,...j->...i", W, f)
-
-    def _singular(self, Ta, Tt):
-        return self.metric._singular(Ta, Tt)
-
-
 register_metric(Combined, data_fields=("parts",))
 register_metric(MultiFrame, data_fields=("parts",))
-
-
-def _weighted_unflatten(_, children):
-    # rebuilt without validation: jax rebuilds pytrees with tracers or placeholders as leaves
-    obj = object.__new__(Weighted)
-    object.__setattr__(obj, "metric", children[0])
-    object.__setattr__(obj, "W", children[1])
-    return obj
-
-
-jax.tree_util.register_pytree_with_keys(
-    Weighted,
-    lambda w: (((jax.tree_util.GetAttrKey("metric"), w.metric),
-                (jax.tree_util.GetAttrKey("W"), w.W)), None),
-    _weighted_unflatten,
-    flatten_func=lambda w: ((w.metric, w.W), None),
-)

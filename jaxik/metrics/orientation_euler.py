@@ -83,10 +83,10 @@ class RelativeEulerAngles(OrientationMetric):
         return 3
 
     def _rot(self, Ra, Rt):
-        return rot.euler_from_matrix(Ra @ jnp.swapaxes(Rt, -1, -2), self.seq)
+        return rot.euler_from_matrix(rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2)), self.seq)
 
     def _rot_singular(self, Ra, Rt):
-        return rot.euler_singular(Ra @ jnp.swapaxes(Rt, -1, -2), self.seq)
+        return rot.euler_singular(rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2)), self.seq)
 
 
 for _cls in (EulerAngleDifference, RelativeEulerAngles):

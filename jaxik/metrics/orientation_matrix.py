@@ -24,7 +24,7 @@ _IDX = {"i": 0, "j": 1, "k": 2}
 
 def _frob(x):
     """Frobenius norm over the last two axes with a finite (zero) gradient at 0."""
-    n2 = jnp.sum(x * x, axis=(-2, -1))
+    n2 = rot.fsum(rot.fsum(x * x, -1), -1)
     pos = n2 > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
 
@@ -58,7 +58,7 @@ class AxisInnerProduct(OrientationMetric):
         return tuple((i, i + 1, Constraints("", a)) for i, a in enumerate(self.axes))
 
     def _rot(self, Ra, Rt):
-        dots = jnp.sum(Ra * Rt, axis=-2)  # column-wise inner products, (..., 3)
+        dots = rot.fsum(Ra * Rt, axis=-2)  # column-wise inner products, (..., 3)
         return jnp.stack([dots[..., _IDX[c]] for c in self.axes], -1) - 1.0
 
 
@@ -79,7 +79,7 @@ class RelativeRotationMatrix(OrientationMetric):
         return 1 if self.norm else 9
 
     def _rot(self, Ra, Rt):
-        E = Ra @ jnp.swapaxes(Rt, -1, -2) - jnp.eye(3, dtype=Ra.dtype)
+        E = rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2)) - jnp.eye(3, dtype=Ra.dtype)
         if self.norm:
             return _frob(E)[..., None]
         return E.reshape(E.shape[:-2] + (9,))
@@ -100,7 +100,7 @@ class RelativeRotationTrace(OrientationMetric):
         return 1
 
     def _rot(self, Ra, Rt):
-        return (jnp.sum(Ra * Rt, axis=(-2, -1)) - 3.0)[..., None]
+        return (rot.fsum(rot.fsum(Ra * Rt, -1), -1) - 3.0)[..., None]
 
 
 @dataclasses.dataclass(frozen=True, repr=False)
@@ -119,7 +119,7 @@ class RelativeRotationAngle(OrientationMetric):
         return 1
 
     def _rot(self, Ra, Rt):
-        return rot.rotation_angle(Ra @ jnp.swapaxes(Rt, -1, -2))[..., None]
+        return rot.rotation_angle(rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2)))[..., None]
 
 
 @dataclasses.dataclass(frozen=True, repr=False)

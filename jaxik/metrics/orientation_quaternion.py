@@ -21,7 +21,7 @@ __all__ = ["NormalizedQuaternionDifference", "RelativeQuaternion", "QuaternionDi
 
 
 def _safe_norm(v):
-    n2 = jnp.sum(v * v, -1)
+    n2 = rot.fsum(v * v, -1)
     pos = n2 > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
 
@@ -100,7 +100,7 @@ class QuaternionDifference(OrientationMetric):
 
     def _rot(self, Ra, Rt):
         qa, qd = _quats(Ra, Rt)
-        dot = jnp.sum(qa * qd, -1)
+        dot = rot.fsum(qa * qd, -1)
         s = jnp.where(dot < 0, -1.0, 1.0).astype(qa.dtype)
         d = qa - s[..., None] * qd
         if self.norm:
@@ -124,7 +124,7 @@ class QuaternionInnerProduct(OrientationMetric):
 
     def _rot(self, Ra, Rt):
         qa, qd = _quats(Ra, Rt)
-        return (1.0 - jnp.abs(jnp.sum(qa * qd, -1)))[..., None]
+        return (1.0 - jnp.abs(rot.fsum(qa * qd, -1)))[..., None]
 
 
 @dataclasses.dataclass(frozen=True, repr=False)

@@ -103,11 +103,11 @@ class RelativeOrientationVector(OrientationMetric):
         return 3
 
     def _rot(self, Ra, Rt):
-        return rot.vector_from_matrix(Ra @ jnp.swapaxes(Rt, -1, -2), self.param)
+        return rot.vector_from_matrix(rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2)), self.param)
 
     def _rot_singular(self, Ra, Rt):
         if self.param in ("CGR", "LIN"):
-            return _eta(Ra @ jnp.swapaxes(Rt, -1, -2)) < guard_tol(Ra)
+            return _eta(rot.matmul(Ra, jnp.swapaxes(Rt, -1, -2))) < guard_tol(Ra)
         return jnp.zeros(Ra.shape[:-2], bool)
 
 

@@ -8,6 +8,7 @@ from typing import Tuple
 import jax
 import jax.numpy as jnp
 
+from .. import rotations as rot
 from .constraints import Constraints
 from .base import PositionMetric, register_metric
 
@@ -86,7 +87,7 @@ class EuclideanDistance(PositionMetric):
 
     def _points(self, pa, pt):
         d = pa - pt
-        d2 = jnp.sum(d * d, -1)
+        d2 = rot.fsum(d * d, -1)
         if self.squared:
             return d2[..., None]
         pos = d2 > 0

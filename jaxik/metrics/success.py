@@ -122,7 +122,7 @@ def constraint_mask(metric) -> PoseMask:
         axes.append(jnp.stack([_any(on for c, on in mine if c.axis_mask()[k])
                                for k in range(3)]))
     cm, am = jnp.stack(coords), jnp.stack(axes)
-    am = am | (jnp.sum(am, -1, keepdims=True) >= 2)      # two axes fix the third
+    am = am | (jnp.sum(am.astype(jnp.int32), -1, keepdims=True) >= 2)      # two axes fix the third
     declared = jnp.any(cm) | jnp.any(am)
     cm, am = cm | ~declared, am | ~declared                # nothing declared: full pose
     if n == 1:
@@ -131,7 +131,7 @@ def constraint_mask(metric) -> PoseMask:
 
 
 def _safe_norm(x):
-    n2 = jnp.sum(x * x, -1)
+    n2 = rot.fsum(x * x, -1)
     pos = n2 > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
 
@@ -143,7 +143,7 @@ def axis_angles(R_actual, R_target):
     Rt = jnp.asarray(R_target)
     a = jnp.swapaxes(Ra, -1, -2)  # rows = axes
     d = jnp.swapaxes(Rt, -1, -2)
-    return jnp.arctan2(_safe_norm(jnp.cross(a, d)), jnp.sum(a * d, -1))
+    return jnp.arctan2(_safe_norm(jnp.cross(a, d)), rot.fsum(a * d, -1))
 
 
 def pose_errors(T, T_target):

@@ -16,6 +16,7 @@ the rotation matrix rebuilt from ``p`` by eq. 5.13, Euler angles (5.2.4).
 
 from __future__ import annotations
 
+from ._util import fsum, matmul
 from .euler import EULER_SEQUENCES, euler_from_matrix, euler_singular, matrix_from_euler
 from .quaternions import (canonical_quat, matrix_from_quat, quat_conjugate, quat_from_matrix,
                           quat_multiply)
@@ -25,6 +26,8 @@ from .vectorial import (PARAMETRIZATIONS, generating_function, inverse_generatin
                         matrix_from_vector, parametrization_name, vector_from_matrix)
 
 __all__ = [
+    "fsum",
+    "matmul",
     "skew",
     "vee",
     "quat_from_matrix",

@@ -172,7 +172,7 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
         raise ValueError("q0 contains NaN or infinite values")
     cfg.validate(chain, metric_size(cfg.metric))
     if is_concrete(cfg.pos_tol, cfg.rot_tol):
-        check_tolerances(dtype, cfg.pos_tol, cfg.rot_tol)
+        check_tolerances(dtype, cfg.pos_tol, cfg.rot_tol, name="config.")
     cfg = cfg.cast(dtype)
     N = math.prod(lead)
     T = T.reshape((N, 4, 4))

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ..rotations import fsum
+
 __all__ = [
     "matmul_small",
     "gram",
@@ -29,19 +31,11 @@ _UNROLL_MAX = 12
 
 
 def dsum(x, axis=-1):
-    """Sum along ``axis`` as a fixed left-to-right chain of elementwise additions.
-
-    XLA's CPU reductions choose their summation order by the shape of the whole (vmapped)
-    array, so ``jnp.sum`` over a lane's 6 or 7 entries can round differently for a batch of 8
-    lanes and one of 1,000. Written as elementwise adds, every lane computes the same bits
-    whatever batch it is in, so a target's answer does not depend on its batch (tested)."""
-    x = jnp.moveaxis(x, axis, 0)
-    if x.shape[0] == 0:
-        return jnp.zeros(x.shape[1:], x.dtype)
-    acc = x[0]
-    for i in range(1, x.shape[0]):
-        acc = acc + x[i]
-    return acc
+    """Sum along ``axis`` in a fixed order (:func:`jaxik.rotations.fsum`): XLA's CPU
+    reductions choose their summation order by the shape of the whole (vmapped) array, so
+    ``jnp.sum`` could round differently for a batch of 8 lanes and one of 1,000; written as
+    elementwise adds, a target's answer does not depend on its batch (tested)."""
+    return fsum(x, axis=axis)
 
 
 def dot(a, b):

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kinematics import _jacobian_single
+from ..kinematics import ee_pose_lane, jacobian_lane
 from .linalg import damped_solve, dsum, manipulability
 from .residual import error_jacobian, resolve_metric
 
@@ -134,7 +134,7 @@ class ZghalCost(_JointLimitCost):
 def _manipulability(chain, q, ee):
     """``det(J J^T)`` of the geometric Jacobian (eq. 3.24; for n < 6 ``det(J^T J)``),
     computed as the squared product of the Cholesky pivots."""
-    return manipulability(_jacobian_single(chain, q, ee)[0])
+    return manipulability(jacobian_lane(chain, q, ee)[0])
 
 
 @dataclass(frozen=True)
@@ -203,9 +203,7 @@ class EllipsoidObstacles:
         return dsum(jnp.where(crit, L ** -0.5, 0.0))
 
     def value(self, chain, q):
-        from ..kinematics import _ee_single
-
-        _, p = _ee_single(chain, q, 0)
+        p = ee_pose_lane(chain, q, 0)[:3, 3]
         return self.value_at(jnp.stack(p))
 
 
@@ -235,9 +233,7 @@ class SecondaryTask:
         return dsum(Je * e[:, None], axis=0)
 
     def value(self, chain, q):
-        from ..kinematics import _ee_single, _to_matrix
-
-        T = _to_matrix(_ee_single(chain, q, self.ee))
+        T = ee_pose_lane(chain, q, self.ee)
         e = resolve_metric(self.metric)(T, jnp.asarray(self.target, q.dtype))
         return 0.5 * dsum(e * e)
 

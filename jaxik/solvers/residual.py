@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 from .. import metrics as _metrics
 from ..metrics import success as _success
-from ..kinematics import _jacobian_single, _to_matrix
+from ..kinematics import jacobian_lane
 
 __all__ = [
     "resolve_metric",
@@ -78,8 +78,7 @@ def error_jacobian(metric, chain, q, T_target, ee: int = 0):
     Returns ``(e (m,), J_e (m, n), T (4, 4), J6 (6, n))`` where ``J_e = d metric(fk(q), T_d)/dq``
     (thesis eq. 2.7) and ``J6`` is the geometric Jacobian (eq. 2.4-2.5)."""
     metric = resolve_metric(metric)
-    J6, Tl = _jacobian_single(chain, q, ee)
-    T = _to_matrix(Tl)
+    J6, T = jacobian_lane(chain, q, ee)
     f = lambda X: metric(X, T_target)  # noqa: E731
     e = f(T)
     dT = pose_tangents(T, J6)
