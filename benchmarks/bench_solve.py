@@ -38,8 +38,9 @@ import numpy as np  # noqa: E402
 
 import jaxik  # noqa: E402
 from jaxik.metrics.success import recheck as success_recheck  # noqa: E402
-from jaxik.solvers import SolverConfig, solve, solve_batch  # noqa: E402
-from jaxik.solvers.api import default_q0  # noqa: E402
+from jaxik import solve, solve_batch  # noqa: E402
+from jaxik.solvers import SolverConfig  # noqa: E402
+from jaxik.solvers.inputs import default_q0  # noqa: E402
 
 CFG = dict(method="dls", damping="adaptive", joint_limits="vjm_trig", metric="DiCaCo+AxInPr(ijk)",
            criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6, max_iters=60, damping_factor=0.4,

@@ -87,9 +87,14 @@ def homogeneous(R=None, p=None) -> np.ndarray:
     return T
 
 
-def check_homogeneous(T, name: str, tol: float = 1e-6) -> np.ndarray:
-    """Validate a single 4x4 rigid transform given by a user; returns it as float64 numpy."""
-    A = np.asarray(T, dtype=np.float64)
+def check_homogeneous(T, name: str, tol: float = 1e-4) -> np.ndarray:
+    """Validate a single 4x4 rigid transform given by a user; returns it as float64 numpy,
+    its rotation replaced by the nearest rotation matrix (SVD) and its last row made exact, so
+    a transform written with 6 decimals is accepted; off by more than ``tol`` is an error."""
+    try:
+        A = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 4x4 matrix of numbers, got {T!r}") from None
     if A.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 homogeneous matrix, got shape {A.shape}")
     if not np.all(np.isfinite(A)):
@@ -99,4 +104,9 @@ def check_homogeneous(T, name: str, tol: float = 1e-6) -> np.ndarray:
         raise ValueError(f"{name} rotation block is not orthonormal with determinant +1")
     if np.max(np.abs(A[3] - np.array([0, 0, 0, 1.0]))) > tol:
         raise ValueError(f"{name} last row must be [0, 0, 0, 1]")
+    A = A.copy()
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-14:
+        U, _, Vt = np.linalg.svd(R)
+        A[:3, :3] = U @ Vt
+    A[3] = [0, 0, 0, 1.0]
     return A

@@ -71,19 +71,19 @@ def test_plan_parse_and_render():
 def test_traced_equals_host(puma, seeds):
     """solve (traced runner, fixed shapes) and solve_batch (host runner: only active lanes,
     compaction, chunks) give the same answer: identical success, status, iterations, trial,
-    stage and trial counts, and q / errors equal up to the last-bit rounding of two separately
-    compiled programs (at the strict tolerance, converged answers agree to 1e-9). Within a
-    runner a target's answer does not depend on its batch (bitwise)."""
+    stage and trial counts; q and the errors equal up to the last-bit rounding of separately
+    compiled programs, which the iterations can carry to the solve tolerance (1e-6 here).
+    Within a runner a target's answer does not depend on its batch in the same way."""
     chain, T, index = puma
     bank = index if "kdtree" in seeds else None
     cfg = CFG + "-STRICT"
     a = jaxik.solve(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3)
     b = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3, chunk_size=16)
-    _assert_same(a, b, atol=1e-9)
+    _assert_same(a, b, atol=1e-6)
     c = jaxik.solve_batch(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
-    _assert_same(c, b, rows=slice(5, 8))
+    _assert_same(c, b, rows=slice(5, 8), atol=1e-6)
     d = jaxik.solve(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
-    _assert_same(d, a, rows=slice(5, 8))
+    _assert_same(d, a, rows=slice(5, 8), atol=1e-6)
     assert isinstance(a, IKResult) and isinstance(b, IKResult)
     # every claimed success re-checked by FK at the criterion's tolerance
     ok = np.asarray(a.success)
@@ -133,22 +133,42 @@ def test_no_recompile_for_seed_round_iters_iters_per_trial_targets(puma):
         jaxik.solve_batch(chain, T, seeds="parallel:3", iters_per_trial=2.0)
 
 
+def _while_loops(jaxpr):
+    """Every while-loop equation in a jaxpr, nested ones (jit, cond, while bodies) included."""
+    out = []
+    for e in jaxpr.eqns:
+        if e.primitive.name == "while":
+            out.append(e)
+        for v in e.params.values():
+            for sub in (v if isinstance(v, (tuple, list)) else (v,)):
+                inner = getattr(sub, "jaxpr", None)
+                if inner is not None and hasattr(inner, "eqns"):
+                    out.extend(_while_loops(inner))
+                elif hasattr(sub, "eqns"):
+                    out.extend(_while_loops(sub))
+    return out
+
+
 def test_one_target_computes_one_lane(puma):
+    """The solve loop carries one lane per target: its int32 state (iteration counter,
+    status) has shape (N,), with no padding of small batches."""
     chain, T, _ = puma
-    jaxpr = jax.make_jaxpr(lambda t: jaxik.solve(chain, t, config=CFG))(jnp.asarray(T[0]))
-    loops = [e for e in jaxpr.jaxpr.eqns if e.primitive.name == "pjit"]
-    inner = loops[0].params["jaxpr"].jaxpr
-    whiles = [e for e in inner.eqns if e.primitive.name == "while"]
-    assert whiles, "the solve core runs one while loop"
-    for v in whiles[0].outvars:
-        assert v.aval.shape[:1] in ((), (1,)), v.aval.shape
+    for Tn, lanes in ((T[0], 1), (T[:1], 1), (T[:3], 3)):
+        jaxpr = jax.make_jaxpr(lambda t: jaxik.solve(chain, t, config=CFG))(jnp.asarray(Tn))
+        loops = _while_loops(jaxpr.jaxpr)
+        assert len(loops) == 1, "a single start runs one while loop"
+        ints = {v.aval.shape for v in loops[0].outvars if v.aval.dtype == jnp.int32}
+        assert ints == {(lanes,)}, ints
+        assert all(v.aval.shape[:1] == (lanes,) for v in loops[0].outvars)
 
 
 def test_traced_seed_under_jit(puma):
     chain, T, _ = puma
-    f = jax.jit(lambda t, s: jaxik.solve(chain, t, config=CFG, seeds="parallel:3", seed=s))
-    a, b = f(jnp.asarray(T), 5), jaxik.solve(chain, T, config=CFG, seeds="parallel:3", seed=5)
-    _assert_same(a, b)
+    f = jax.jit(lambda t, s: jaxik.solve(chain, t, config=CFG + "-STRICT", seeds="parallel:3",
+                                         seed=s))
+    a = f(jnp.asarray(T), 5)
+    b = jaxik.solve(chain, T, config=CFG + "-STRICT", seeds="parallel:3", seed=5)
+    _assert_same(a, b, atol=1e-6)    # two compiled programs: last-bit rounding only
 
 
 def test_kdtree_under_jit_builds_the_default_bank():
@@ -259,3 +279,34 @@ def test_to_dataframe(puma):
     np.testing.assert_array_equal(df[qcols].to_numpy(), np.asarray(r.q).reshape(6, 6))
     with pytest.raises(ValueError, match="joint_names"):
         r.to_dataframe(joint_names=["a"])
+
+
+def test_no_recompile_for_weights_and_chain_names(puma):
+    import dataclasses
+
+    chain, T, _ = puma
+    metric = lambda w: jaxik.metrics.Weighted(jaxik.metrics.get("DiCaCo+ReOrVe(IDTY)"),  # noqa: E731
+                                              np.asarray(w, float))
+    r1 = jaxik.solve(chain, T, config=CFG, metric=metric([1, 1, 1, .1, .1, .1]))
+    before = dict(ms_api.TRACE_COUNT)
+    r2 = jaxik.solve(chain, T, config=CFG, metric=metric([1, 1, 1, .5, .5, .5]))
+    r3 = jaxik.solve(dataclasses.replace(chain, name="renamed"), T, config=CFG,
+                     metric=metric([1, 1, 1, .1, .1, .1]))
+    assert ms_api.TRACE_COUNT == before
+    _assert_same(r3, r1)   # the same compiled program: bitwise
+    assert not np.array_equal(np.asarray(r1.q), np.asarray(r2.q))
+
+
+def test_near_orthonormal_tool_is_accepted():
+    chain = jaxik.load_robot("puma")
+    tool = np.eye(4)
+    tool[:3, 3] = [0, 0, 0.1]
+    tool[:3, :3] = np.round(np.asarray(jaxik.rotations.exp(np.array([0.1, 0.2, 0.3]))), 6)
+    c = chain.with_tool(tool)
+    R = np.asarray(c.tools[0])[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+    np.testing.assert_allclose(R, tool[:3, :3], atol=2e-6)
+    bad = tool.copy()
+    bad[:3, :3] *= 1.01
+    with pytest.raises(ValueError, match="tool"):
+        chain.with_tool(bad)

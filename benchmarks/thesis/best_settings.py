@@ -67,10 +67,9 @@ def log(msg: str) -> None:
 
 
 def _config(base: str, criterion: str) -> str:
-    """``base`` with the criterion token appended; raises if parse_config does not give the
-    criterion's tolerances (``-THESIS`` only sets the per-axis criterion and keeps the key's
-    tolerances, so a base key that already changes them would be measured at the wrong
-    precision)."""
+    """``base`` with the criterion token appended (``-THESIS``: 10 mm / 1 deg per axis,
+    ``-STRICT``: 1e-6 m / 1e-6 rad); checks that parse_config gives the criterion's tolerances
+    (a base key that sets its own tolerances conflicts with the token and raises)."""
     key = f"{base}-{criterion.upper()}"
     cfg = parse_config(key)
     for field, want in EXPECTED[criterion].items():

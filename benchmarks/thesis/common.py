@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import inspect
 import json
 import math
 import os
@@ -57,7 +56,7 @@ import pandas as pd
 import jaxik
 from jaxik.metrics.success import recheck
 from jaxik import solve_batch
-from jaxik.solvers import make_config, parse_config
+from jaxik.solvers import make_config
 
 HERE = pathlib.Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "out"
@@ -211,24 +210,14 @@ def row(test: int, key: str, robot: str, setting: str, stats: dict,
     return r
 
 
-#: working-set schedule of :func:`solve_batch`: every target of a set on the device at once
-#: (RND1000 -> 1024 lanes, RND200 -> 256, RND100 -> 128). Each distinct working-set size is one
-#: more XLA compile of the solver (several seconds on a small CPU), so the tail of a run is
-#: compacted (to no fewer than :data:`COMPACT_TO` lanes) only when the MNI is above
-#: :data:`COMPACT_ABOVE_MNI`: up to MNI 100 the lanes of finished targets idle until the batch
-#: ends (cheap), beyond it the few slow targets would otherwise hold the whole batch.
+#: targets per :func:`solve_batch` chunk: every target of a thesis set (RND1000, RND200,
+#: RND100) in one chunk; the host runner compacts finished lanes on its fixed size ladder.
 CHUNK = 1024
-COMPACT_TO = 256
-COMPACT_ABOVE_MNI = 100
 
 
 def schedule(config: str, **overrides) -> dict:
     """The :func:`solve_batch` schedule keywords for ``config`` (see :data:`CHUNK`)."""
-    mni = int(overrides.get("max_iters", parse_config(config).max_iters))
-    out = dict(chunk_size=CHUNK)
-    if "min_chunk" in inspect.signature(solve_batch).parameters:  # schedulers that compact
-        out["min_chunk"] = COMPACT_TO if mni > COMPACT_ABOVE_MNI else CHUNK
-    return out
+    return dict(chunk_size=CHUNK)
 
 
 def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
@@ -245,7 +234,7 @@ def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
 
 def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str, **kw):
     """Solve RNDn of ``robot`` with :func:`jaxik.multistart_solve` (``strategy`` such as
-    ``"serial:3"`` or ``"kdtree:10"``); returns ``(MultiStartResult, stats)``."""
+    ``"serial:3"`` or ``"kdtree:10"``); returns ``(IKResult, stats)``."""
     T = targets(robot, n)
     ch = chain(robot)
     res, wall, first, _ = timed(

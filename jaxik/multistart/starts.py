@@ -9,8 +9,7 @@ import numpy as np
 
 from ..chain import Chain
 from ..kdtree import SeedBank, SeedIndex, build_seed_index, chain_key, lookup, seed_bank
-from ..rotations import exp as so3_exp
-from ..rotations import log as so3_log
+from .. import rotations as rot
 from ..solvers.inputs import check_targets, is_concrete
 
 __all__ = ["random_starts", "kdtree_starts", "default_seed_index", "as_index", "midpose",
@@ -89,8 +88,8 @@ def midpose_core(Ta, Tb):
     """The pose halfway between ``Ta`` and ``Tb``: positions averaged, orientation by slerp
     ``R_a exp(log(R_a^T R_b) / 2)`` (no input checks)."""
     Ra, Rb = Ta[..., :3, :3], Tb[..., :3, :3]
-    dR = jnp.swapaxes(Ra, -1, -2) @ Rb
-    R = Ra @ so3_exp(0.5 * so3_log(dR))
+    dR = rot.matmul(jnp.swapaxes(Ra, -1, -2), Rb)
+    R = rot.matmul(Ra, rot.exp(0.5 * rot.log(dR)))
     p = 0.5 * (Ta[..., :3, 3] + Tb[..., :3, 3])
     top = jnp.concatenate([R, p[..., None]], -1)
     bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], Ta.dtype), top.shape[:-2] + (1, 4))
