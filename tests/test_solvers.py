@@ -215,9 +215,9 @@ def test_iterations_match_numpy(chain, targets):
 
 # ---------------------------------------------------------------------- batching
 def test_alone_equals_batch_of_1000(chain, targets, default_result):
-    """A target's answer does not depend on its batch: every field of a target solved alone,
-    inside a permuted batch of 1000, or by solve_batch (host rounds, compaction, chunks) is
-    bitwise the one of the batch of 1000 (the solver's sums run in a fixed order)."""
+    """A target's answer does not depend on its batch: every field of a target solved alone or
+    inside a permuted batch of 1000 is bitwise the one of the batch of 1000 (the solver's sums
+    run in a fixed order, so XLA's shape-dependent reduction order does not enter)."""
     T = targets[0]
     big = default_result
     for i in [0, 5, 50, 200, 999]:
@@ -229,9 +229,14 @@ def test_alone_equals_batch_of_1000(chain, targets, default_result):
     pr = solve(chain, T[perm])
     for f, a, b in zip(big._fields, pr, big):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[perm], err_msg=f)
+    # solve_batch (host rounds, compaction, chunks: other compiled programs): the same q and
+    # every discrete field bitwise here; the residual norm may differ in its last bit
     sb = solve_batch(chain, T[:304], chunk_size=128, round_iters=7)
     for f, a, b in zip(big._fields, sb, big):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:304], err_msg=f)
+        if f == "residual_norm":
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b)[:304], rtol=1e-12, atol=0)
+        else:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[:304], err_msg=f)
 
 
 def test_solve_batch_shapes_progress(chain):
