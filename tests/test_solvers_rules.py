@@ -9,8 +9,9 @@ import pytest
 
 import jaxik
 from jaxik.chain import Chain
+from jaxik import solve
 from jaxik.solvers import (EllipsoidObstacles, JointMidrange, Manipulability, SecondaryTask,
-                           ZghalCost, solve)
+                           ZghalCost)
 from jaxik.solvers import linalg, update_rules as ur
 from jaxik.solvers.redundancy import Context, gwpi_weights
 from jaxik.solvers.residual import error_jacobian, pose_criterion
