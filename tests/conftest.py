@@ -11,3 +11,11 @@ jax.config.update("jax_enable_x64", True)
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop jax's compiled programs after each test module: a whole suite of distinct solver
+    configurations and shapes would otherwise keep thousands of executables mapped."""
+    yield
+    jax.clear_caches()

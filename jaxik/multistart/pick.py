@@ -1,7 +1,10 @@
 """The pieces that decide, shared by both runners: score a trial, pick a target's winning
-trial, merge a later stage into the answer so far. Plain jax functions of result arrays."""
+trial, merge a later stage into the answer so far. Jitted jax functions of result arrays (one
+compiled program each for the host runner; inlined into the traced runner's program)."""
 
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +37,7 @@ def stack_trials(results) -> IKResult:
     return jax.tree_util.tree_map(lambda *a: jnp.stack(a, axis=1), *results)
 
 
+@jax.jit
 def pick(res: IKResult, started, pos_tol, rot_tol) -> IKResult:
     """``res`` with fields (N, K, ...) and ``started`` (N, K) -> each target's winner: its
     lowest-index successful trial, else the started trial of smallest :func:`score`.
@@ -58,6 +62,7 @@ def pick(res: IKResult, started, pos_tol, rot_tol) -> IKResult:
         stage=jnp.where(ok, 0, -1).astype(i32))
 
 
+@partial(jax.jit, static_argnames=("index",))
 def merge_stage(out: IKResult | None, r: IKResult, active, index: int, pos_tol,
                 rot_tol) -> IKResult:
     """Merge stage ``index``'s result ``r`` (run on the targets of ``active``) into ``out``
