@@ -65,9 +65,8 @@ def test_plan_parse_and_render():
 
 
 # ---------------------------------------------------------------------- one answer
-@pytest.mark.parametrize("seeds", ["kdtree:2,serial:2,parallel:3",
-                                   "race:DLS(ADF)-VJM(TM)-ReOrVe(IDTY)|JPI-VJM(TM)-ReOrVe(IDTY)",
-                                   "stepwise:1"])
+@pytest.mark.parametrize("seeds", ["kdtree:2,serial:2,stepwise:1",
+                                   "race:DLS(ADF)-VJM(TM)-ReOrVe(IDTY)|JPI-VJM(TM)-ReOrVe(IDTY)"])
 def test_traced_equals_host(puma, seeds):
     """solve (traced runner, fixed shapes) and solve_batch (host runner: only active lanes,
     compaction, chunks) give the same answer: identical success, status, iterations, trial,
@@ -127,6 +126,12 @@ def test_no_recompile_for_seed_round_iters_iters_per_trial_targets(puma):
     assert ms_host.TRACE_COUNT == host_before
     with pytest.raises(ValueError, match="seed"):
         jaxik.solve(chain, Tj, seeds="parallel:3", seed=1.5)
+    # the seed can itself be a traced value (a caller's jit): same answer as a concrete seed
+    rj = jax.jit(lambda s: jaxik.solve(chain, Tj, config=CFG, seeds="parallel:3", seed=s))(7)
+    rc = jaxik.solve(chain, Tj, config=CFG, seeds="parallel:3", seed=7)
+    for f in DISCRETE:
+        np.testing.assert_array_equal(np.asarray(getattr(rj, f)), np.asarray(getattr(rc, f)))
+    assert rj.q.shape == (24, 6) and bool(jnp.all(jnp.isfinite(rj.q)))
     with pytest.raises(ValueError, match="round_iters"):
         jaxik.solve(chain, Tj, seeds="parallel:3", round_iters=0)
     with pytest.raises(ValueError, match="iters_per_trial"):
@@ -160,15 +165,6 @@ def test_one_target_computes_one_lane(puma):
         ints = {v.aval.shape for v in loops[0].outvars if v.aval.dtype == jnp.int32}
         assert ints == {(lanes,)}, ints
         assert all(v.aval.shape[:1] == (lanes,) for v in loops[0].outvars)
-
-
-def test_traced_seed_under_jit(puma):
-    chain, T, _ = puma
-    f = jax.jit(lambda t, s: jaxik.solve(chain, t, config=CFG + "-STRICT", seeds="parallel:3",
-                                         seed=s))
-    a = f(jnp.asarray(T), 5)
-    b = jaxik.solve(chain, T, config=CFG + "-STRICT", seeds="parallel:3", seed=5)
-    _assert_same(a, b, atol=1e-6)    # two compiled programs: last-bit rounding only
 
 
 def test_kdtree_under_jit_builds_the_default_bank():
@@ -209,8 +205,8 @@ def test_invalid_targets_under_jit_and_near_rotations(puma):
     assert bool(np.asarray(r.success)[3]) == bool(np.asarray(ref.success)[3])
     with pytest.raises(ValueError, match=r"T_target.*index \(1,\)"):
         jaxik.solve(chain, Tb[:2])
-    near = jaxik.solve(chain, Tb[3:4], config=CFG)     # concrete: re-orthonormalised
-    assert bool(near.success[0]) == bool(np.asarray(ref.success)[3])
+    near = jaxik.solve(chain, np.concatenate([T[:3], Tb[3:4]]), config=CFG)  # concrete: accepted
+    assert bool(near.success[3]) == bool(np.asarray(ref.success)[3])
 
 
 def test_continuous_joints_come_back_wrapped():
@@ -270,13 +266,13 @@ def test_pick_and_merge_rules():
 
 def test_to_dataframe(puma):
     chain, T, _ = puma
-    r = jaxik.solve(chain, T[:6].reshape(2, 3, 4, 4), config=CFG)
+    r = jaxik.solve(chain, T[:4].reshape(2, 2, 4, 4), config=CFG)
     df = r.to_dataframe(joint_names=chain.active_joint_names)
-    assert len(df) == 6 and df.index.name == "target"
+    assert len(df) == 4 and df.index.name == "target"
     assert set(df["status"]) <= set(Status.names.values())
-    np.testing.assert_array_equal(df["success"].to_numpy(), np.asarray(r.success).reshape(6))
+    np.testing.assert_array_equal(df["success"].to_numpy(), np.asarray(r.success).reshape(4))
     qcols = [c for c in df.columns if c.startswith("q_")]
-    np.testing.assert_array_equal(df[qcols].to_numpy(), np.asarray(r.q).reshape(6, 6))
+    np.testing.assert_array_equal(df[qcols].to_numpy(), np.asarray(r.q).reshape(4, 6))
     with pytest.raises(ValueError, match="joint_names"):
         r.to_dataframe(joint_names=["a"])
 

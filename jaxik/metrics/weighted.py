@@ -31,13 +31,14 @@ class Weighted(Metric):
     values (also when they are traced); :attr:`constraints` applies it when ``W`` is concrete
     and reports the structural declaration of ``metric`` otherwise."""
 
+    #: a Weighted metric cannot be a part of a Combined or MultiFrame (weight those instead)
     wraps = True
 
     metric: Metric
     W: jax.Array
 
     def __init__(self, metric: Metric, W):
-        if not isinstance(metric, Metric) or metric.wraps:
+        if not isinstance(metric, Metric) or isinstance(metric, Weighted):
             raise ValueError(f"metric must be an unweighted jaxik metric, got {metric!r}")
         if not isinstance(W, jax.core.Tracer):
             try:

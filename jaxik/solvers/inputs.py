@@ -69,7 +69,6 @@ def _rigidity_error(T):
     return finite, err, det, bottom
 
 
-@jax.jit
 def sanitize_targets(T):
     """``T (..., 4, 4)`` -> (cleaned targets, valid mask). Valid targets get the nearest
     rotation and an exact last row; invalid ones (non-finite, |R^T R - I| or the last row off
