@@ -94,7 +94,9 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     structure (its string) is the one compile-time choice.
 
     Returns an :class:`IKResult` of jax arrays with the targets' leading shape, the same
-    answer (bitwise) as :func:`solve_batch` with the same arguments. Works under ``jit`` and
+    answer as :func:`solve_batch` with the same arguments (identical success, status,
+    iterations, trial and stage; ``q`` and the errors up to the last-bit rounding of separately
+    compiled programs, which iterations can carry to the solve tolerance). Works under ``jit`` and
     ``vmap``; one target computes one lane. Not converging is data (``success=False``, finite
     ``q``, ``status``). Bad input raises a ValueError naming the argument when concrete; under
     a caller's ``jit`` an invalid target (non-finite, or not a rigid transform within
@@ -116,7 +118,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                 iters_per_trial: int | None = None, chunk_size: int = 4096, progress=False,
                 **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments and the same
-    answer (bitwise) as :func:`solve`, computed faster on CPU for large batches because only
+    answer as :func:`solve` (see there), computed faster on CPU for large batches because only
     the lanes of unsolved targets are scheduled and finished lanes are compacted away.
 
     The targets are solved in chunks of ``chunk_size`` targets (memory stays bounded);

@@ -14,8 +14,9 @@ scheduling:
 
 :class:`~jaxik.multistart.traced.TracedRunner` keeps every shape fixed (usable under ``jit``);
 :class:`~jaxik.multistart.host.HostRunner` schedules only the active lanes and compacts
-finished ones away. A lane's arithmetic does not depend on its batch (fixed-order sums in the
-solver), and both follow the same round schedule, so both give the same bits.
+finished ones away. Both follow the same round schedule and a lane's sums run in a fixed
+order, so both give the same answer: identical discrete fields, and ``q`` equal up to the
+last-bit rounding of separately compiled programs.
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ and compacts the running ones into a smaller working set.
 
 Working-set sizes come from the fixed ladder :data:`LADDER` whatever the data, so the jitted
 lane cores compile for a handful of shapes only; a lane's state is carried across rounds and
-its arithmetic does not depend on the working-set size, so the answer equals the traced
-runner's (tested bitwise).
+its sums run in a fixed order, so the answer equals the traced runner's (discrete fields
+exactly, ``q`` up to last-bit rounding; tested).
 """
 
 from __future__ import annotations
