@@ -3,8 +3,9 @@
 from . import kdtree, metrics, multistart, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
-from .multistart import (RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve, solve,
-                         solve_batch)
+from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
+                         solve, solve_batch)
+from .solvers.lm import DEFAULT_CONFIG
 from .solvers import IKResult, SolverConfig, Status
 from .kinematics import (
     ee_poses,
@@ -24,6 +25,8 @@ __all__ = [
     "rotations",
     "multistart",
     "multistart_solve",
+    "DEFAULT_CONFIG",
+    "DEFAULT_SEEDS",
     "RECOMMENDED_CONFIG",
     "RECOMMENDED_SEEDS",
     "Chain",

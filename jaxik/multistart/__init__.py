@@ -6,14 +6,15 @@
 * :mod:`~jaxik.multistart.engine`: the one engine that runs a plan over masks of targets;
 * :mod:`~jaxik.multistart.traced` / :mod:`~jaxik.multistart.host`: its two runners (fixed
   shapes under ``jit``; host scheduling with compaction);
+* :mod:`~jaxik.multistart.pool`: the restart pool, jaxik's default multi-start;
 * :mod:`~jaxik.multistart.api`: :func:`solve`, :func:`solve_batch`, :func:`multistart_solve`.
 """
 
 from .api import multistart_solve, solve, solve_batch
-from .plan import (RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, STRATEGIES, Plan, Stage, parse_plan,
-                   parse_strategy)
+from .plan import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, STRATEGIES, Plan, Stage,
+                   parse_plan, parse_strategy)
 from .starts import default_seed_index, midpose, random_starts
 
 __all__ = ["solve", "solve_batch", "multistart_solve", "Plan", "Stage", "parse_plan",
-           "parse_strategy", "STRATEGIES", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS",
+           "parse_strategy", "STRATEGIES", "DEFAULT_SEEDS", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS",
            "default_seed_index", "midpose", "random_starts"]

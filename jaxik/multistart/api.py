@@ -12,12 +12,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
+from ..solvers import lm
 from ..solvers.config import SolverConfig
 from ..solvers.inputs import check_int, is_concrete, prepare
 from ..solvers.result import IKResult
 from .engine import run_plan
 from .host import HostRunner, empty_result
-from .plan import Plan, parse_plan
+from .plan import DEFAULT_SEEDS, Plan, Stage, parse_plan
+from .pool import cached_bank, lanes_for, pool_solve
 from .starts import as_index
 from .traced import TracedRunner
 
@@ -42,13 +44,47 @@ def _scalar_arg(v, name, minimum, allow_none=False):
     return check_int(v, name, minimum)
 
 
+def _is_float32(T_target) -> bool:
+    dt = getattr(T_target, "dtype", None)
+    if dt is None:
+        try:
+            dt = np.asarray(T_target).dtype
+        except (TypeError, ValueError):
+            return False
+    return np.dtype(dt) == np.float32
+
+
+def _default_config(T_target, config, overrides):
+    """``config=None`` is :data:`jaxik.DEFAULT_CONFIG` (at :data:`FLOAT32_TOLERANCES
+    <jaxik.solvers.lm.FLOAT32_TOLERANCES>` for float32 targets)."""
+    if config is not None:
+        return config, overrides
+    if _is_float32(T_target) and not ({"pos_tol", "rot_tol"} & set(overrides)):
+        p, r = lm.FLOAT32_TOLERANCES
+        overrides = dict(overrides, pos_tol=p, rot_tol=r)
+    return lm.DEFAULT_CONFIG, overrides
+
+
 def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
             overrides):
+    config, overrides = _default_config(T_target, config, overrides)
     plan = parse_plan(seeds)
     if q0 is not None and all(s.kind == "kdtree" for s in plan.stages):
         raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
                          "q0=None")
     T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides)
+    if seeds is None and lm.unsupported(cfg) is None:
+        plan = parse_plan(DEFAULT_SEEDS)
+    if plan.is_restart:
+        why = lm.unsupported(cfg)
+        if why is not None:
+            raise ValueError(f"seeds={str(plan)!r}: the restart strategy runs jaxik's default "
+                             f"solver only (jaxik.DEFAULT_CONFIG); this config differs: {why}")
+        if bank is not None:
+            raise ValueError("bank is only used by the kdtree strategy; the restart strategy "
+                             "draws its own seed bank")
+        seed = _scalar_arg(seed, "seed", 0)
+        return plan, T, (q if q0 is not None else None), cfg, lead, None, seed, None, None
     seed = _scalar_arg(seed, "seed", 0)
     ri = _scalar_arg(round_iters, "round_iters", 1)
     ipt = _scalar_arg(iters_per_trial, "iters_per_trial", 1, allow_none=True)
@@ -63,6 +99,32 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
 
 def _shape(res: IKResult, lead) -> IKResult:
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
+
+
+def _bucket(n: int) -> int:
+    """Padded batch size of the restart pool (powers of two: few compiled shapes)."""
+    b = 1
+    while b < n:
+        b *= 2
+    return b
+
+
+def _pool_call(chain, cfg, T, q, seed, plan: Plan) -> IKResult:
+    """The restart pool on ``T`` (N, 4, 4), padded to a power of two."""
+    N = T.shape[0]
+    B = _bucket(N)
+    valid = jnp.arange(B) < N
+    if B != N:
+        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), (B - N, 4, 4))])
+        if q is not None:
+            q = jnp.concatenate([q, jnp.zeros((B - N, q.shape[1]), q.dtype)])
+    stage: Stage = plan.stages[0]
+    bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
+    res = pool_solve(chain, cfg, T, valid, jnp.asarray(seed, jnp.int32),
+                     jnp.asarray(stage.k, jnp.int32), q, bank, lanes=lanes_for(B))
+    if B != N:
+        res = jax.tree_util.tree_map(lambda x: x[:N], res)
+    return res
 
 
 @partial(jax.jit, static_argnames=("plan",))
@@ -108,6 +170,8 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     if T.shape[0] == 0:
         return _shape(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
+    if plan.is_restart:
+        return _shape(_pool_call(chain, cfg, T, q, seed, plan), lead)
     res = _solve_core(chain, cfg, T, q, index, jnp.asarray(seed, jnp.int32),
                       jnp.asarray(ri, jnp.int32), jnp.asarray(ipt, jnp.int32), plan=plan)
     return _shape(res, lead)
@@ -159,13 +223,17 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
             print(f"\rsolve_batch: {info['done']}/{N} done, {info['solved']} solved, "
                   f"{rate:,.0f} targets/s, {running} lanes running   ", end="", file=sys.stderr)
 
-    runner = HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
+    runner = None if plan.is_restart else \
+        HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
     parts = []
     step = int(chunk_size)
     for a in range(0, N, step):
         b = min(a + step, N)
-        r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
-                     iters_per_trial=ipt)
+        if runner is None:
+            r = _pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
+        else:
+            r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
+                         iters_per_trial=ipt)
         parts.append(jax.tree_util.tree_map(np.asarray, r))
         state["done"] = b
         state["solved"] += int(np.sum(parts[-1].success))

@@ -2,6 +2,11 @@
 
 Strategy language (``jaxik.solve(..., seeds=...)``):
 
+``"restart:K"`` (jaxik's default, :mod:`jaxik.multistart.pool`)
+    up to ``K`` trials per target of at most MNI iterations each, ended early when they
+    stall; trial 0 from the nearest configuration of a small seed bank (or ``q0`` when given),
+    later trials from random in-limit configurations, all scheduled on one compiled pool of
+    lanes. Needs the configuration :data:`jaxik.DEFAULT_CONFIG` computes in closed form.
 ``"single"``
     one start (``q0``, default the thesis's ``q_l + 0.3 (q_h - q_l)``).
 ``"serial:K"`` (thesis Test 8, MSPT-K)
@@ -32,10 +37,13 @@ import difflib
 import re
 from dataclasses import dataclass
 
-__all__ = ["Stage", "Plan", "parse_plan", "parse_strategy", "STRATEGIES",
+__all__ = ["Stage", "Plan", "parse_plan", "parse_strategy", "STRATEGIES", "DEFAULT_SEEDS",
            "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS"]
 
-STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise")
+STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise", "restart")
+
+#: the default multi-start strategy of :data:`jaxik.DEFAULT_CONFIG` (``seeds=None``)
+DEFAULT_SEEDS = "restart:64"
 
 #: jaxik's recommended settings for pose projection (position and orientation of one
 #: end-effector). The rotation-vector residual ReOrVe(IDTY) (log of the relative rotation)
@@ -95,6 +103,10 @@ class Plan:
     @property
     def uses_kdtree(self) -> bool:
         return any(s.kind == "kdtree" for s in self.stages)
+
+    @property
+    def is_restart(self) -> bool:
+        return any(s.kind == "restart" for s in self.stages)
 
     @property
     def is_single(self) -> bool:
@@ -158,7 +170,11 @@ def parse_plan(strategy) -> Plan:
     texts = [t.strip() for t in strategy.split(",")]
     if any(not t for t in texts):
         raise ValueError(f"seeds: a cascade is 'A,B' with non-empty stages, got {strategy!r}")
-    return Plan(tuple(_stage(t, strategy) for t in texts))
+    plan = Plan(tuple(_stage(t, strategy) for t in texts))
+    if plan.is_restart and len(plan.stages) > 1:
+        raise ValueError(f"seeds: 'restart:K' is a whole strategy and cannot be part of a "
+                         f"cascade, got {strategy!r}")
+    return plan
 
 
 def parse_strategy(strategy: str):

@@ -26,6 +26,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import metrics as _metrics
 from . import tokens as _tokens
@@ -320,22 +321,26 @@ class SolverConfig:
     def cast(self, dtype) -> "SolverConfig":
         """All array leaves as jax arrays of ``dtype`` (``max_iters`` as int32), the metric's
         floating-point leaves (weights) included, so that repeated calls with new values hit
-        the same compiled code."""
+        the same compiled code. Concrete values become numpy arrays (cheaper to build than
+        device arrays; ``jit`` treats both alike)."""
+        def arr(x):
+            return x if isinstance(x, jax.core.Tracer) else np.asarray(x)
+
         def conv(x):
-            a = jnp.asarray(x)
+            a = arr(x)
             if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer) \
                     or a.dtype == jnp.bool_:
                 return a.astype(dtype)
             return a
 
         def conv_metric(x):
-            a = jnp.asarray(x)
+            a = arr(x)
             return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
 
         changes = {name: jax.tree_util.tree_map(conv, getattr(self, name))
                    for name in _DATA if name not in ("max_iters", "metric")}
         return dataclasses.replace(
-            self, max_iters=jnp.asarray(self.max_iters, jnp.int32),
+            self, max_iters=arr(self.max_iters).astype(np.int32),
             metric=jax.tree_util.tree_map(conv_metric, self.metric), **changes)
 
 

@@ -41,31 +41,36 @@ def check_int(v, name: str, minimum: int = 0) -> int:
     return int(v)
 
 
-def _cross(a, b):
-    return jnp.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+def _cross(a, b, xp=jnp):
+    return xp.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
-def orthonormalize(R, iterations: int = 3):
+def orthonormalize(R, iterations: int = 3, xp=jnp):
     """The nearest rotation to ``R (..., 3, 3)`` by the polar Newton iteration
-    ``R <- (R + R^-T) / 2`` (quadratic: 1e-4 -> 1e-8 -> 1e-16); ``R^-T`` from the cofactors."""
+    ``R <- (R + R^-T) / 2`` (quadratic: 1e-4 -> 1e-8 -> 1e-16); ``R^-T`` from the cofactors.
+    ``xp``: the array module (``jax.numpy``, or ``numpy`` for concrete host arrays)."""
     for _ in range(iterations):
         c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
-        cof = jnp.stack([_cross(c1, c2), _cross(c2, c0), _cross(c0, c1)], axis=-1)
-        det = jnp.sum(c0 * _cross(c1, c2), axis=-1)[..., None, None]
-        det = jnp.where(det == 0, 1.0, det)
+        k12 = _cross(c1, c2, xp)
+        cof = xp.stack([k12, _cross(c2, c0, xp), _cross(c0, c1, xp)], axis=-1)
+        p = c0 * k12
+        det = (p[..., 0] + p[..., 1] + p[..., 2])[..., None, None]
+        det = xp.where(det == 0, 1.0, det)
         R = 0.5 * (R + cof / det)
     return R
 
 
-def _rigidity_error(T):
+def _rigidity_error(T, xp=jnp):
     R = T[..., :3, :3]
-    RtR = jnp.einsum("...ji,...jk->...ik", R, R)
-    err = jnp.max(jnp.abs(RtR - jnp.eye(3, dtype=T.dtype)), axis=(-2, -1))
-    det = jnp.linalg.det(R)
-    bottom = jnp.max(jnp.abs(T[..., 3, :] - jnp.asarray([0, 0, 0, 1], T.dtype)), axis=-1)
-    finite = jnp.all(jnp.isfinite(T), axis=(-2, -1))
+    RtR = (R[..., :, :, None] * R[..., :, None, :]).sum(axis=-3)
+    err = xp.max(xp.abs(RtR - xp.eye(3, dtype=T.dtype)), axis=(-2, -1))
+    c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
+    p = c0 * _cross(c1, c2, xp)
+    det = p[..., 0] + p[..., 1] + p[..., 2]
+    bottom = xp.max(xp.abs(T[..., 3, :] - xp.asarray([0, 0, 0, 1], T.dtype)), axis=-1)
+    finite = xp.all(xp.isfinite(T), axis=(-2, -1))
     return finite, err, det, bottom
 
 
@@ -73,14 +78,23 @@ def sanitize_targets(T):
     """``T (..., 4, 4)`` -> (cleaned targets, valid mask). Valid targets get the nearest
     rotation and an exact last row; invalid ones (non-finite, |R^T R - I| or the last row off
     by more than :data:`ORTHONORMAL_TOL`, or a reflection) become all-NaN, which the solver
-    reports as ``Status.INVALID_TARGET``. Pure jax, usable under ``jit``."""
-    finite, err, det, bottom = _rigidity_error(jnp.where(jnp.isfinite(T), T, 0.0))
-    valid = finite & (err <= ORTHONORMAL_TOL) & (det > 0) & (bottom <= ORTHONORMAL_TOL)
-    R = orthonormalize(jnp.where(valid[..., None, None], T[..., :3, :3], jnp.eye(3, dtype=T.dtype)))
-    top = jnp.concatenate([R, T[..., :3, 3:4]], axis=-1)
-    last = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], T.dtype), T.shape[:-2] + (1, 4))
-    clean = jnp.concatenate([top, last], axis=-2)
-    clean = jnp.where(valid[..., None, None], clean, jnp.nan)
+    reports as ``Status.INVALID_TARGET``. Pure jax, usable under ``jit``; concrete targets are
+    cleaned with numpy on the host (the same element-wise operations, without the dispatch
+    cost of one small device computation per operation)."""
+    xp = np if is_concrete(T) else jnp
+    if xp is np:
+        T = np.asarray(T)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        finite, err, det, bottom = _rigidity_error(xp.where(xp.isfinite(T), T, 0.0), xp)
+        valid = finite & (err <= ORTHONORMAL_TOL) & (det > 0) & (bottom <= ORTHONORMAL_TOL)
+        R = orthonormalize(xp.where(valid[..., None, None], T[..., :3, :3],
+                                    xp.eye(3, dtype=T.dtype)), xp=xp)
+    top = xp.concatenate([R, T[..., :3, 3:4]], axis=-1)
+    last = xp.broadcast_to(xp.asarray([0, 0, 0, 1], T.dtype), T.shape[:-2] + (1, 4))
+    clean = xp.concatenate([top, last], axis=-2)
+    clean = xp.where(valid[..., None, None], clean, xp.nan).astype(T.dtype)
+    if xp is np:
+        return jnp.asarray(clean), jnp.asarray(valid)
     return clean, valid
 
 

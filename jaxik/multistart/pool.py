@@ -1,0 +1,364 @@
+"""The restart pool: jaxik's default multi-start, one compiled loop over a fixed set of lanes.
+
+``seeds="restart:K"``: every target gets up to ``K`` trials. Trial 0 starts from the nearest
+configuration of a small seed bank (:data:`BANK_SIZE` random configurations, nearest by pose
+features, computed in the same program); trials ``1 .. K-1`` start from random in-limit
+configurations drawn from a hash of (``seed``, the target's pose, the trial number), so a
+trial's path depends on its target alone. A trial ends on success, after ``max_iters``
+iterations, or when the adaptive damping factor reaches ``damping_max`` (the step has
+stalled).
+
+Scheduling. ``lanes`` lanes iterate at once. A lane whose trial ends takes the next item of
+a work list: first every target's trial 0, then, round by round, the next trial of every
+target still unsolved (targets not currently running first; when fewer targets are left than
+lanes are free, each gets several consecutive trials in the round). So lanes never idle while work
+is left, and the last hard targets get many trials in parallel. A target is finished by its
+first successful trial (ties in the same iteration: the lowest trial number); lanes still
+running other trials of it stop. A target no trial solves returns the best configuration any
+of its trials visited (lowest residual). Everything is fixed-shape, so the pool runs under
+``jit`` and ``vmap``. Which trial wins can depend on the other targets of the call (they
+share the lanes); each trial's computation does not.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..kinematics import ee_pose_lane
+from ..metrics import success as _success
+from ..solvers import lm
+from ..solvers.config import SolverConfig
+from ..solvers.linalg import dsum
+from ..solvers.result import IKResult, Status
+
+__all__ = ["pool_solve", "BANK_SIZE", "TRACE_COUNT", "lanes_for"]
+
+#: configurations in the seed bank of trial 0
+BANK_SIZE = 1024
+#: weight of the rotation-matrix features against positions (m) in the bank distance
+ROT_WEIGHT = 0.3
+#: most lanes of one pool
+MAX_LANES = 1024
+TRACE_COUNT = {"pool": 0}
+#: LM iterations between two refills of the lanes
+ROUND_ITERS = 3
+#: a trial has stalled (a local minimum) after SLOW_LIMIT iterations in a row that did not
+#: cut the squared residual by the factor SLOW_RATIO
+SLOW_RATIO = 0.8
+SLOW_LIMIT = 3
+
+
+def lanes_for(n: int) -> int:
+    """Lanes of a pool for ``n`` targets: the next power of two, at least 4, at most
+    :data:`MAX_LANES`."""
+    p = 4
+    while p < n and p < MAX_LANES:
+        p *= 2
+    return p
+
+
+# ---------------------------------------------------------------------- random numbers
+def _mix(x):
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def target_hash(T, seed):
+    """A 32-bit hash of one target pose's bits and ``seed``."""
+    bits = jax.lax.bitcast_convert_type(T.reshape(-1).astype(jnp.float32), jnp.uint32)
+    h = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x9E3779B9))
+    for k in range(bits.shape[0]):
+        h = _mix(h ^ bits[k])
+    return h
+
+
+def random_start(h, trial, lo, hi):
+    """A configuration uniform in ``[lo, hi]`` from hash ``h`` and trial number."""
+    n = lo.shape[0]
+    j = jnp.arange(n, dtype=jnp.uint32)
+    g = _mix(h ^ (trial.astype(jnp.uint32) * jnp.uint32(0x85EBCA6B)))
+    u = (_mix(g ^ (j * jnp.uint32(0xC2B2AE35) + jnp.uint32(1))) >> 8).astype(lo.dtype)
+    return lo + (u * (1.0 / 16777216.0)) * (hi - lo)
+
+
+def _features(T):
+    return jnp.concatenate([T[..., :3, 3], ROT_WEIGHT * T[..., :3, :3].reshape(
+        T.shape[:-2] + (9,))], axis=-1)
+
+
+def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
+    """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
+    ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
+    _, _, slo, shi, _, _ = _limits(chain, dtype)
+    hb = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
+    idx = jnp.arange(bank_size, dtype=jnp.int32)
+    qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
+    Fb = _features(jax.vmap(lambda q: ee_pose_lane(chain, q, ee))(qb))
+    return qb, Fb, jnp.sum(Fb * Fb, axis=1)
+
+
+_make_bank_jit = jax.jit(make_bank, static_argnums=(2, 3, 4))
+_BANKS: dict = {}
+
+
+def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
+    """:func:`make_bank` computed once per (chain object, seed, dtype, ee) and kept (a few
+    hundred kB); None when the chain or seed is traced (the pool then builds it in-trace)."""
+    if isinstance(seed, jax.core.Tracer) or any(
+            isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(chain)):
+        return None
+    key = (id(chain), int(seed), jnp.dtype(dtype).name, ee, bank_size)
+    hit = _BANKS.get(key)
+    if hit is not None and hit[0] is chain:
+        return hit[1]
+    bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
+    if len(_BANKS) > 64:
+        _BANKS.clear()
+    _BANKS[key] = (chain, bank)
+    return bank
+
+
+def bank_starts(bank, T):
+    """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof)."""
+    qb, Fb, nb = bank
+
+    def nearest(Tc):
+        F = _features(Tc)
+        d = nb[None, :] - 2.0 * F @ Fb.T
+        return jnp.argmin(d, axis=1)
+
+    N = T.shape[0]
+    blk = 512
+    if N <= blk:
+        k = nearest(T)
+    else:
+        pad = (-N) % blk
+        Tp = jnp.concatenate([T, jnp.broadcast_to(T[:1], (pad,) + T.shape[1:])]) if pad else T
+        k = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:])).reshape(-1)[:N]
+    return qb[k]
+
+
+# ---------------------------------------------------------------------- the pool
+def _limits(chain: Chain, dtype):
+    limited = np.asarray(chain.limited, bool)
+    rev = np.array([k == "revolute" for k in chain.active_kinds], bool) & limited
+    lower = jnp.asarray(chain.lower).astype(dtype)
+    upper = jnp.asarray(chain.upper).astype(dtype)
+    lo = jnp.where(limited, lower, -jnp.inf)
+    hi = jnp.where(limited, upper, jnp.inf)
+    # nominal range of the random starts: the limits, +-pi for unlimited joints
+    slo = jnp.where(limited & jnp.isfinite(lower), lower, -np.pi)
+    shi = jnp.where(limited & jnp.isfinite(upper), upper, np.pi)
+    return lo, hi, slo, shi, jnp.asarray(rev), jnp.asarray(limited)
+
+
+@partial(jax.jit, static_argnames=("lanes", "bank_size", "stats"))
+def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=None, bank=None,
+               *, lanes: int, bank_size: int = BANK_SIZE, stats: bool = False):
+    """Solve targets ``T`` (N, 4, 4) (``valid`` (N,) marks the real ones) with the restart
+    pool; see the module docstring. ``q0`` (N, dof): the starts of trial 0 (None: the
+    nearest seed-bank configuration); ``bank``: :func:`make_bank` of this chain, seed and
+    dtype (None: built here; ``bank_size=0``: random first starts). ``cfg`` must be a configuration :mod:`jaxik.solvers.lm`
+    computes. Returns an :class:`IKResult`; with ``stats=True`` also a dict with the number
+    of loop iterations (``steps``) and of lane-iterations spent on targets (``lane_iters``)."""
+    TRACE_COUNT["pool"] += 1
+    why = lm.unsupported(cfg)
+    if why is not None:  # pragma: no cover - checked by the callers with a clear message
+        raise ValueError(f"config: the restart strategy needs {why}")
+    dtype = T.dtype
+    N = T.shape[0]
+    n = chain.dof
+    P = lanes
+    ee = cfg.ee
+    lo, hi, slo, shi, wrap_mask, _ = _limits(chain, dtype)
+    valid = valid & jnp.all(jnp.isfinite(T.reshape(N, -1)), axis=1)
+    Ts = jnp.where(valid[:, None, None], T, jnp.eye(4, dtype=dtype))
+    hashes = jax.vmap(target_hash, in_axes=(0, None))(Ts, seed)
+    if q0 is not None:
+        first = jnp.where(jnp.isfinite(q0), q0, 0.0).astype(dtype)
+    elif bank_size:
+        if bank is None:
+            bank = make_bank(chain, seed, dtype, ee, bank_size)
+        first = bank_starts(bank, Ts)
+    else:
+        first = jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo, shi))(hashes)
+    first = lm.project(first, lo, hi, wrap_mask)
+    K = jnp.asarray(max_trials, jnp.int32)
+    ipt = jnp.asarray(cfg.max_iters, jnp.int32)
+    lam0 = jnp.asarray(cfg.damping_factor, dtype)
+    G = jnp.asarray(cfg.damping_gain, dtype)
+    lmin = jnp.asarray(cfg.damping_min, dtype)
+    lmax = jnp.asarray(cfg.damping_max, dtype)
+    # the criterion's own tolerances less its rounding margin (jaxik.metrics.success)
+    m_p, m_r = _success.error_margin(dtype)
+    ptol = jnp.asarray(cfg.pos_tol, dtype)
+    rtol2 = jnp.maximum(jnp.asarray(cfg.rot_tol, dtype) - m_r, 0.0) ** 2
+    big = jnp.iinfo(jnp.int32).max
+    ev = jax.vmap(lambda q, R, p: lm.evaluate(chain, q, R, p, ee))
+    stp = jax.vmap(lm.step)
+    starts = jax.vmap(random_start, in_axes=(0, 0, None, None))
+    i32 = jnp.int32
+
+    # the work list of a round: unsolved targets not running first, then running ones
+    def rebuild(solved, running):
+        key = jnp.where(solved, 2, jnp.where(running, 1, 0)).astype(i32)
+        order = jnp.argsort(key, stable=True).astype(i32)
+        return order, jnp.sum(key < 2).astype(i32)
+
+    closed0 = ~valid
+    order0, R0 = rebuild(closed0, jnp.zeros((N,), bool))
+    s0 = dict(
+        tid=jnp.full((P,), -1, i32), trial=jnp.zeros((P,), i32), it=jnp.zeros((P,), i32),
+        qc=jnp.zeros((P, n), dtype), q=jnp.zeros((P, n), dtype), e=jnp.zeros((P, 6), dtype),
+        J=jnp.zeros((P, 6, n), dtype), m=jnp.full((P,), jnp.inf, dtype),
+        lam=jnp.full((P,), lam0, dtype), Rt=jnp.zeros((P, 3, 3), dtype),
+        pt=jnp.zeros((P, 3), dtype), bq=jnp.zeros((P, n), dtype),
+        bm=jnp.full((P,), jnp.inf, dtype), live=jnp.zeros((P,), bool),
+        slow=jnp.zeros((P,), i32),
+        succ=jnp.zeros((P,), bool), ended=jnp.zeros((P,), bool),
+        order=order0, R=R0, items=R0, head=jnp.zeros((), i32), base=jnp.zeros((), i32),
+        copies=jnp.ones((), i32),
+        closed=jnp.concatenate([closed0, jnp.ones((1,), bool)]),
+        out_q=jnp.concatenate([first, jnp.zeros((1, n), dtype)]),
+        out_m=jnp.full((N + 1,), jnp.inf, dtype),
+        out_it=jnp.zeros((N + 1,), i32), out_trial=jnp.full((N + 1,), -1, i32),
+        out_n=jnp.zeros((N + 1,), i32), steps=jnp.zeros((), i32))
+
+    def more_work(s):
+        return (s["head"] < s["items"]) | ((s["base"] + s["copies"] < K) &
+                                           ~jnp.all(s["closed"][:N]))
+
+    def cond(s):
+        return jnp.any(s["tid"] >= 0) | more_work(s)
+
+    def iterate(_, c):
+        """One LM iteration of every live lane (lanes in a trial that has not ended)."""
+        live = c["live"]
+        ec, Jc, mc, pe2, th2 = ev(c["qc"], c["Rt"], c["pt"])
+        fresh = c["it"] == 0
+        acc = live & jnp.isfinite(mc) & (fresh | (mc < c["m"]))
+        lam = jnp.where(fresh, lam0, jnp.where(acc, jnp.maximum(c["lam"] / G, lmin),
+                                               jnp.minimum(c["lam"] * G, lmax)))
+        lam = jnp.where(live, lam, c["lam"])
+        q = jnp.where(acc[:, None], c["qc"], c["q"])
+        e = jnp.where(acc[:, None], ec, c["e"])
+        J = jnp.where(acc[:, None, None], Jc, c["J"])
+        m = jnp.where(acc, mc, c["m"])
+        better = acc & (mc < c["bm"])
+        it = c["it"] + live.astype(i32)
+        scale = jnp.maximum(1.0, jnp.sqrt(dsum(c["pt"] * c["pt"])))
+        ptol2 = jnp.maximum(ptol - m_p * scale, 0.0) ** 2
+        success = acc & (pe2 <= ptol2) & (th2 <= rtol2)
+        slow = jnp.where(live & ~fresh & ~(acc & (mc < SLOW_RATIO * c["m"])), c["slow"] + 1, 0)
+        ended = live & ~success & ((it >= ipt) | (lam >= lmax) | (slow >= SLOW_LIMIT))
+        live = live & ~success & ~ended
+        qn = lm.project(q + stp(J, e, lam), lo, hi, wrap_mask)
+        return dict(c, qc=jnp.where(live[:, None], qn, c["qc"]), q=q, e=e, J=J, m=m, lam=lam,
+                    bq=jnp.where(better[:, None], q, c["bq"]), bm=jnp.where(better, mc, c["bm"]),
+                    it=it, live=live, slow=slow, succ=c["succ"] | success, ended=c["ended"] | ended)
+
+    def body(s):
+        it0 = s["it"]
+        s = jax.lax.fori_loop(0, ROUND_ITERS, iterate, s)
+        tid = s["tid"]
+        g = jnp.where(tid >= 0, tid, N)
+        active = (tid >= 0) & ~s["closed"][g]
+        success = active & s["succ"]
+        ended = active & s["ended"]
+        q, bq, bm = s["q"], s["bq"], s["bm"]
+        # successes: the lowest trial of a target wins
+        gw = jnp.where(success, g, N)
+        win_trial = jnp.full((N + 1,), big, i32).at[gw].min(jnp.where(success, s["trial"], big))
+        winner = success & (win_trial[g] == s["trial"])
+        gwin = jnp.where(winner, g, N)
+        out_q = s["out_q"].at[gwin].set(q)
+        out_trial = s["out_trial"].at[gwin].set(s["trial"])
+        closed = s["closed"].at[gwin].set(True).at[N].set(True)
+        # failed trials: keep the best configuration visited
+        ge = jnp.where(ended, g, N)
+        out_m = s["out_m"].at[ge].min(jnp.where(ended, bm, jnp.inf))
+        keep = ended & (out_m[g] == bm) & ~closed[g]
+        out_q = out_q.at[jnp.where(keep, g, N)].set(bq)
+        out_it = s["out_it"].at[jnp.where(tid >= 0, g, N)].add(s["it"] - it0)
+        # refill free lanes from the work list (a new round when it is used up)
+        free = ~active | success | ended
+        running = jnp.zeros((N + 1,), bool).at[jnp.where(free, N, g)].set(True)[:N]
+        # a new round lists every unsolved target once, or several times (consecutive trial
+        # numbers) when there are more free lanes than targets left
+        n_free = jnp.sum(free).astype(i32)
+        nxt = s["base"] + s["copies"]
+        need = (n_free > 0) & (s["head"] >= s["items"]) & (nxt < K) & ~jnp.all(closed[:N])
+
+        def new_round():
+            order, R = rebuild(closed[:N], running)
+            copies = jnp.clip(n_free // jnp.maximum(R, 1), 1, K - nxt).astype(i32)
+            return order, R, R * copies, jnp.zeros((), i32), nxt, copies
+
+        order, R, items, head, base, copies = jax.lax.cond(
+            need, new_round,
+            lambda: (s["order"], s["R"], s["items"], s["head"], s["base"], s["copies"]))
+        rank = (jnp.cumsum(free.astype(i32)) - 1).astype(i32)
+        pos = head + rank
+        take = free & (pos < items)
+        Rs = jnp.maximum(R, 1)
+        new = order[jnp.clip(pos % Rs, 0, N - 1)]
+        head = head + jnp.sum(take).astype(i32)
+        tid = jnp.where(free, jnp.where(take, new, -1), tid)
+        trial = jnp.where(take, base + pos // Rs, s["trial"]).astype(i32)
+        gt = jnp.where(tid >= 0, tid, 0)
+        out_n = s["out_n"].at[jnp.where(take, tid, N)].add(1)
+        q_new = jnp.where((trial == 0)[:, None], first[gt],
+                          lm.project(starts(hashes[gt], trial, slo, shi), lo, hi, wrap_mask))
+        t2 = take[:, None]
+        return dict(s, tid=tid, trial=trial, it=jnp.where(take, 0, s["it"]),
+                    qc=jnp.where(t2, q_new, s["qc"]),
+                    Rt=jnp.where(take[:, None, None], Ts[gt, :3, :3], s["Rt"]),
+                    pt=jnp.where(t2, Ts[gt, :3, 3], s["pt"]), bq=jnp.where(t2, q_new, bq),
+                    bm=jnp.where(take, jnp.inf, bm), live=take | (s["live"] & ~free),
+                    succ=s["succ"] & ~free, ended=s["ended"] & ~free,
+                    order=order, R=R, items=items, head=head, base=base, copies=copies,
+                    closed=closed, out_q=out_q,
+                    out_m=out_m, out_it=out_it, out_trial=out_trial, out_n=out_n,
+                    steps=s["steps"] + 1)
+
+    s = jax.lax.while_loop(cond, body, s0)
+    q = s["out_q"][:N]
+    res = _finalize(chain, cfg, Ts, valid, q, s["out_it"][:N], s["out_trial"][:N],
+                    s["out_n"][:N], lo, hi)
+    if stats:
+        return res, dict(steps=s["steps"], lane_iters=jnp.sum(s["out_it"][:N]))
+    return res
+
+
+def _finalize(chain, cfg, T, valid, q, iters, trial, n_trials, lo, hi):
+    """True pose errors and the one success criterion (:mod:`jaxik.metrics.success`) at the
+    returned configurations; unlimited revolute joints reported in (-pi, pi]."""
+    kinds = chain.active_kinds
+    free = jnp.asarray(np.array([k == "revolute" for k in kinds], bool) &
+                       ~np.asarray(chain.limited, bool))
+    q = jnp.where(free, np.pi - jnp.mod(np.pi - q, 2.0 * np.pi), q)
+    Ta = jax.vmap(lambda x: ee_pose_lane(chain, x, cfg.ee))(q)
+    pos, rot = _success.pose_errors(Ta, T)
+    reached = _success.evaluate(cfg.criterion, Ta, T, cfg.pos_tol, cfg.rot_tol).success & valid
+    inr = jnp.all((q >= lo) & (q <= hi), axis=1)
+    success = reached & inr
+    e_p = Ta[:, :3, 3] - T[:, :3, 3]
+    zero = jnp.zeros((), T.dtype)
+    status = jnp.where(success, Status.SUCCESS,
+                       jnp.where(reached & ~inr, Status.OUT_OF_RANGE, Status.MAX_ITERATIONS))
+    status = jnp.where(valid, status, Status.INVALID_TARGET).astype(jnp.int32)
+    i32 = jnp.int32
+    return IKResult(q=q, success=success, reached=reached, in_range=inr, iterations=iters,
+                    pos_err=jnp.where(valid, pos, zero), rot_err=jnp.where(valid, rot, zero),
+                    residual_norm=jnp.where(valid, jnp.sqrt(dsum(e_p * e_p) + rot * rot), zero),
+                    status=status, trial=jnp.where(success, trial, -1).astype(i32),
+                    n_trials=n_trials.astype(i32),
+                    stage=jnp.where(success, 0, -1).astype(i32))

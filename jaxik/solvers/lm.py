@@ -1,0 +1,114 @@
+"""Closed-form Levenberg-Marquardt lane: jaxik's default solver, written for speed.
+
+The default configuration (:data:`jaxik.DEFAULT_CONFIG`) is damped least squares with
+adaptive damping that rejects residual-increasing steps (a Levenberg-Marquardt scheme,
+3.2.1.1), joints clamped into their limits, and the pose residual
+``e = (p - p_d, log(R R_d^T))`` (``DiCaCo+ReOrVe(IDTY)``, 5.2.3). For that one configuration the
+residual's Jacobian is written in closed form instead of being obtained by autodiff:
+
+    ``d log(R R_d^T) = J_l^-1(phi) omega``,
+    ``J_l^-1(phi) = I - 1/2 [phi]x + (1/theta^2 - (1 + cos theta) / (2 theta sin theta)) [phi]x^2``
+
+(``phi`` the rotation vector, ``theta = |phi|``, ``omega`` the angular rows of the geometric
+Jacobian), so one iteration is one pass of forward kinematics with the geometric Jacobian, a
+3x3 correction and a 6x6 Cholesky solve. ``tests/test_pool.py`` checks :func:`evaluate`
+against the generic autodiff error Jacobian of :mod:`jaxik.solvers.residual` and one
+:func:`step` against the generic driver.
+
+All functions act on one lane (no batch axes); :mod:`jaxik.multistart.pool` maps them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from ..chain import Chain
+from ..kinematics import jacobian_lane
+from ..rotations import quat_from_matrix
+from ..rotations.so3 import log_from_quat
+from .config import SolverConfig
+from .linalg import damped_solve, dsum
+
+__all__ = ["unsupported", "evaluate", "step", "project", "LM_METRIC_KEY", "DEFAULT_CONFIG",
+           "FLOAT32_TOLERANCES"]
+
+#: the metric key of the residual this module computes
+LM_METRIC_KEY = "DiCaCo+ReOrVe(IDTY)"
+
+#: jaxik's default solver (``config=None``): Levenberg-Marquardt (DLS with adaptive damping
+#: that rejects residual-increasing steps) on the rotation-vector pose residual, joints clamped
+#: into their limits, success at 1e-6 m and 1e-6 rad of true pose error (geodesic criterion).
+#: ``max_iters`` is the iteration limit of one trial of the default ``"restart:64"`` strategy;
+#: reaching ``damping_max`` ends a trial as stalled. The thesis's settings are one key away:
+#: ``config="THESIS"`` (or any thesis key).
+DEFAULT_CONFIG = SolverConfig(method="dls", reject_divergent=True, joint_limits="clamp",
+                              metric="ReOrVe(IDTY)", criterion="geodesic", pos_tol=1e-6,
+                              rot_tol=1e-6, max_iters=25, damping_factor=0.05,
+                              damping_max=1e3)
+
+#: the default tolerances (m, rad) for float32 targets: float32 cannot verify 1e-6
+#: (:func:`jaxik.metrics.success.tolerance_floor`), so the default config uses these there
+FLOAT32_TOLERANCES = (2e-6, 6e-6)
+
+
+def unsupported(cfg: SolverConfig) -> str | None:
+    """Why ``cfg`` is not the configuration this lane computes (None: it is)."""
+    key = getattr(cfg.metric, "key", None)
+    checks = (
+        (cfg.method == "dls", "method must be 'dls'"),
+        (cfg.effective_damping == "adaptive", "damping must be 'adaptive' (ADF)"),
+        (cfg.accepts_steps, "reject_divergent must be True"),
+        (cfg.joint_limits == "clamp", "joint_limits must be 'clamp'"),
+        (key == LM_METRIC_KEY, f"metric must be {LM_METRIC_KEY!r}"),
+        (not cfg.all_objectives, "no redundancy objectives"),
+        (cfg.weighting == "none", "weighting must be 'none'"),
+        (cfg.step_rule == "constant", "step_rule must be 'constant'"),
+    )
+    bad = [msg for ok, msg in checks if not ok]
+    return "; ".join(bad) if bad else None
+
+
+def _skew_cols(a, B):
+    """``a x B[:, j]`` for every column of ``B`` (3, n)."""
+    return jnp.stack([a[1] * B[2] - a[2] * B[1], a[2] * B[0] - a[0] * B[2],
+                      a[0] * B[1] - a[1] * B[0]])
+
+
+def evaluate(chain: Chain, q, R_target, p_target, ee: int = 0):
+    """Residual ``e`` (6,), its Jacobian ``J`` (6, dof), the merit ``|e|^2`` and the squared
+    position error and rotation angle at ``q``."""
+    J6, T = jacobian_lane(chain, q, ee)
+    R, p = T[:3, :3], T[:3, 3]
+    ep = p - p_target
+    Re = (R[:, None, :] * R_target[None, :, :]).sum(-1)        # R R_d^T
+    phi = log_from_quat(quat_from_matrix(Re))
+    th2 = dsum(phi * phi)
+    small = th2 < 1e-6
+    ths = jnp.sqrt(jnp.where(small, 1.0, th2))
+    # (1 - (theta/2) cot(theta/2)) / theta^2, Taylor series near 0
+    c = jnp.where(small, 1.0 / 12.0 + th2 / 720.0,
+                  (1.0 - 0.5 * ths * jnp.cos(0.5 * ths) / jnp.sin(0.5 * ths)) / (ths * ths))
+    W = J6[3:]
+    pW = _skew_cols(phi, W)
+    Jr = W - 0.5 * pW + c * _skew_cols(phi, pW)
+    e = jnp.concatenate([ep, phi])
+    J = jnp.concatenate([J6[:3], Jr])
+    pe2 = dsum(ep * ep)
+    return e, J, pe2 + th2, pe2, th2
+
+
+def step(J, e, lam):
+    """The damped least-squares correction ``-J^T (J J^T + lam^2 I)^-1 e`` (eq. 3.28)."""
+    return -damped_solve(J, e, lam * lam)
+
+
+def project(x, lo, hi, wrap_mask):
+    """Limited revolute joints (``wrap_mask``) to the representative ``x + 2 pi k`` nearest
+    the middle of their range (the one in range whenever one is), then every joint clamped
+    into ``[lo, hi]`` (unlimited joints have infinite bounds)."""
+    two_pi = 2.0 * math.pi
+    mid = jnp.where(wrap_mask, 0.5 * (lo + hi), 0.0)
+    w = x - two_pi * jnp.round((x - mid) * (1.0 / two_pi))
+    return jnp.clip(jnp.where(wrap_mask, w, x), lo, hi)
