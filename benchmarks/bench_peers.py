@@ -1,34 +1,46 @@
-"""Peer comparison: jaxik against roboticstoolbox-python's C++ Levenberg-Marquardt solver
-(``ik_LM``, the fastest CPU IK solver that a Python user would otherwise pick), on the same
-reachable targets for the PUMA 560, the PA-10 and the PR2 right arm.
+"""Peer comparison: jaxik's defaults against roboticstoolbox-python's C++ Levenberg-Marquardt
+solver (``ik_LM``, the fastest CPU IK solver that a Python user would otherwise pick) run on
+one worker process per CPU core, on the same reachable targets per robot (PUMA 560, PA-10,
+PR2 right arm, EXO).
 
-    python benchmarks/bench_peers.py                   # n = 10000, puma, pa10, pr2_right_arm
-    python benchmarks/bench_peers.py --quick           # n = 200
+    python benchmarks/bench_peers.py                   # n = 10000, puma, pa10, pr2_right_arm, exo
+    python benchmarks/bench_peers.py --quick --robots puma        # n = 200, one robot
+    python benchmarks/bench_peers.py --jaxik-config CFG --jaxik-seeds kdtree:10   # one more row
     python benchmarks/bench_peers.py --tol-sweep       # how tight ik_LM's tol must be
-    python benchmarks/bench_peers.py --repeat 2 --extra-seeds kdtree:3   # best of 2, one more row
 
-Targets: ``jaxik.ee_poses(chain, chain.random_q((n,), seed))`` (seed 1). The peer's robot is
-built from jaxik's own chain data (per-joint fixed transforms ``chain.pre`` / ``chain.post``,
-``chain.base``, ``chain.tools``, limits ``chain.nominal_limits()``) as an ``rtb.ETS`` of
-elementary transforms, and its ``fkine`` is checked against ``jaxik.ee_poses`` (1e-9) on
-random q before anything is timed.
+Targets: ``jaxik.ee_poses(chain, chain.random_q((n,), seed))`` (seed 1), the same for every
+solver. The peer's robot is built from jaxik's own chain data (per-joint fixed transforms
+``chain.pre`` / ``chain.post``, ``chain.base``, ``chain.tools``, limits
+``chain.nominal_limits()``) as an ``rtb.ETS`` of elementary transforms, and its ``fkine`` is
+checked against ``jaxik.ee_poses`` (1e-9) on random q before anything is timed.
+
+jaxik row: ``jaxik.solve_batch(chain, T)``, no config and no seeds (the library's defaults);
+first a cold call on a different target set of the same size (seed + 1), whose time, with
+compilation, is the 'cold 1st call s' column; then the timed call on the targets ('solves/s
+warm'). ``--jaxik-config`` / ``--jaxik-seeds`` add a row with those arguments.
+
+Peer rows: ``ETS.ik_LM`` (method "chan", random restarts up to ``--slimit`` searches, joint
+limits on, ``tol`` 5e-13 on 1/2 |e|^2, which passes the 1e-6 re-check) in a ``multiprocessing``
+pool of ``os.cpu_count()`` worker processes (``--workers``) and of one worker. Each worker
+builds its own robot once from the chain's segment items; the targets are split into
+contiguous chunks, one per worker, each solved by a loop of one ``ik_LM`` call per target
+(roboticstoolbox has no batched ``ik_LM``). The time is the wall time of the whole parallel
+map; the pool's start-up (spawning the workers, which import this script, and building the
+robots) is left out of it and reported on its own column.
 
 Every reported success of both libraries is re-checked with jaxik's FK at the strict
 criterion (position error <= 1e-6 m and rotation angle <= 1e-6 rad, geodesic) and the joint
 limits (limited joints only, as jaxik's solvers enforce them): the ``verified %`` column.
+'jaxik/ik_LM' is jaxik's warm solves/s over ik_LM's on the same robot, on all workers and on
+one. The header states the machine's load average (``os.getloadavg``) at the start.
 
 roboticstoolbox-python is a benchmark-only dependency. When it is missing the script installs
 it with pip into the running interpreter, with a constraints file that pins the installed
 versions of jax, jaxlib, numpy and scipy (so their versions never change); where pip cannot
 satisfy that, the script stops and says to use a separate virtual environment
 (``python -m venv --system-site-packages VENV && VENV/bin/python benchmarks/bench_peers.py``).
-``--no-install`` skips the installation (the peer rows are then left out).
-
-Timings: wall time over all n targets, after a warm-up call for jaxik (its first call, which
-compiles, is reported separately). ik_LM is single-threaded C++ called once per target from a
-Python loop (roboticstoolbox has no batched ``ik_LM``); ``ETS.ik_LM`` takes the 4x4 array,
-``Robot.ik_LM`` wraps it in spatialmath SE3 objects first. jaxik uses whatever threads XLA's
-CPU backend takes. float64 throughout.
+``--no-install`` skips the installation (the peer rows are then left out). float64
+throughout; jaxik uses whatever threads XLA's CPU backend takes.
 """
 
 from __future__ import annotations
@@ -62,7 +74,7 @@ from jaxik.metrics import geodesic_criterion  # noqa: E402
 #: packages whose installed versions the peer's installation must leave unchanged
 PINNED = ("jax", "jaxlib", "numpy", "scipy")
 PEER_PACKAGE = "roboticstoolbox-python"
-ROBOTS = ("puma", "pa10", "pr2_right_arm")
+ROBOTS = ("puma", "pa10", "pr2_right_arm", "exo")
 POS_TOL = 1e-6      # metres
 ROT_TOL = 1e-6      # radians
 #: ik_LM's tol bounds E = 1/2 |e|^2 with e = (position error, rotation vector); E < 5e-13
@@ -191,11 +203,9 @@ def segments_fk(items, q_path) -> np.ndarray:
     return T
 
 
-def build_peer(rtb, chain, ee: int = 0):
-    """``(ets, robot, joints)``: an ``rtb.ETS`` and an ``rtb.Robot`` with the kinematics of
-    end-effector ``ee`` of ``chain`` (base and tool folded into the ETS), and the q indices
-    of its joints."""
-    items, joints = serial_segments(chain, ee)
+def peer_from_segments(rtb, items, name: str = "peer"):
+    """``(ets, robot)``: an ``rtb.ETS`` and an ``rtb.Robot`` of the :func:`serial_segments`
+    ``items`` (identity fixed items left out, joint limits from the joint items)."""
     ets_items, qlim = [], []
     for kind, v in items:
         if kind == "fixed":
@@ -209,8 +219,17 @@ def build_peer(rtb, chain, ee: int = 0):
             qlim.append(v)
     ets = rtb.ETS(ets_items)
     ets.qlim = np.array(qlim, float).T
-    robot = rtb.Robot(ets, name=f"{chain.name}_rtb")
+    robot = rtb.Robot(ets, name=name)
     robot.qlim = np.array(qlim, float).T
+    return ets, robot
+
+
+def build_peer(rtb, chain, ee: int = 0):
+    """``(ets, robot, joints)``: an ``rtb.ETS`` and an ``rtb.Robot`` with the kinematics of
+    end-effector ``ee`` of ``chain`` (base and tool folded into the ETS), and the q indices
+    of its joints."""
+    items, joints = serial_segments(chain, ee)
+    ets, robot = peer_from_segments(rtb, items, name=f"{chain.name}_rtb")
     return ets, robot, joints
 
 
@@ -255,46 +274,189 @@ def strict_check(chain, q, T_target, reported, ee: int = 0, pos_tol=POS_TOL, rot
 
 
 # ---------------------------------------------------------------------- solvers
-def run_jaxik(chain, T, seeds, repeat: int = 1):
-    """(result, first-call seconds, timed seconds) of jaxik.solve_batch: a warm-up call (it
-    compiles, and builds the seed bank when there is none on disk), then ``repeat`` timed
-    calls, the fastest of which is reported (the results are the same every call)."""
-    cfg = jaxik.RECOMMENDED_CONFIG + "-STRICT"
+def jaxik_targets(chain, n: int, seed: int) -> np.ndarray:
+    """``(n, 4, 4)`` reachable targets of the first end effector:
+    ``jaxik.ee_poses(chain, chain.random_q((n,), seed))``."""
+    return np.asarray(jaxik.ee_poses(chain, chain.random_q((n,), seed=seed)))[:, 0]
+
+
+def _jaxik_call(chain, T, kwargs):
+    res = jaxik.solve_batch(chain, T, **kwargs)
+    jax.block_until_ready(res)
+    return res, np.asarray(res.q), np.asarray(res.success)
+
+
+def run_jaxik(chain, T, T_warmup, kwargs=None, repeat: int = 1):
+    """``(result, q, success, cold seconds, warm seconds)`` of ``jaxik.solve_batch(chain, T,
+    **kwargs)`` (no kwargs: the library's defaults). The cold time is a first call on
+    ``T_warmup`` (a different target set of the same size: compilation, and the seed bank when
+    the settings need one, included); then ``repeat`` timed calls on ``T``, the fastest of
+    which is reported (the answers are the same every call). Times include turning the
+    answers into numpy arrays."""
+    kwargs = dict(kwargs or {})
     t0 = time.perf_counter()
-    jaxik.solve_batch(chain, T, config=cfg, seeds=seeds)
-    first = time.perf_counter() - t0
+    _jaxik_call(chain, T_warmup, kwargs)
+    cold = time.perf_counter() - t0
     best = np.inf
     for _ in range(max(int(repeat), 1)):
         t0 = time.perf_counter()
-        res = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds)
+        res, q, ok = _jaxik_call(chain, T, kwargs)
         best = min(best, time.perf_counter() - t0)
-    return res, first, best
+    return res, q, ok, cold, best
 
 
-def run_peer(solver, T, n_joints, joints_full, dof, repeat: int = 1, **kw):
-    """Loop ``solver(T[i], **kw)`` over the targets, ``repeat`` times. Returns (q (N, dof),
-    reported success, searches, iterations, seconds): the answers of the first pass (its
-    random restarts come from the C++ library's global RNG, so later passes differ) and the
-    fastest pass's time; joints off the path stay 0."""
-    N = T.shape[0]
-    q = np.zeros((N, dof))
+def jaxik_kwargs(config: str | None = None, seeds: str | None = None) -> dict:
+    """keyword arguments of ``jaxik.solve_batch`` for ``--jaxik-config`` / ``--jaxik-seeds``
+    (empty strings and None are left out, so the library's defaults apply)."""
+    out = {}
+    if config:
+        out["config"] = config
+    if seeds:
+        out["seeds"] = seeds
+    return out
+
+
+def jaxik_label(kwargs: dict) -> str:
+    args = "".join(f", {k}={v!r}" for k, v in kwargs.items())
+    return f"jaxik solve_batch(chain, T{args})"
+
+
+def solve_each(solver, T, **kw):
+    """``solver(T[i], **kw)`` for every target (one ``ik_LM`` call each). Returns
+    ``(q (N, n_path), success (N,), searches (N,), iterations (N,))`` as numpy arrays."""
+    N = len(T)
+    sols = [solver(np.ascontiguousarray(T[i]), **kw) for i in range(N)]
+    n_path = len(np.asarray(sols[0].q)) if N else 0
+    q = np.zeros((N, n_path))
     ok = np.zeros(N, bool)
     searches = np.zeros(N, np.int64)
     iters = np.zeros(N, np.int64)
-    Ts = [np.ascontiguousarray(T[i]) for i in range(N)]
+    for i, sol in enumerate(sols):
+        q[i] = np.asarray(sol.q, float)[:n_path]
+        ok[i] = bool(sol.success)
+        searches[i] = int(sol.searches)
+        iters[i] = int(sol.iterations)
+    return q, ok, searches, iters
+
+
+def run_peer(solver, T, n_joints, joints_full, dof, repeat: int = 1, **kw):
+    """Loop ``solver(T[i], **kw)`` over the targets in this process, ``repeat`` times.
+    Returns (q (N, dof), reported success, searches, iterations, seconds): the answers of the
+    first pass (its random restarts come from the C++ library's global RNG, so later passes
+    differ) and the fastest pass's time; joints off the path stay 0."""
     dt = np.inf
     for r in range(max(int(repeat), 1)):
         t0 = time.perf_counter()
-        out = [solver(Ti, **kw) for Ti in Ts]
+        out = solve_each(solver, T, **kw)
         dt = min(dt, time.perf_counter() - t0)
         if r == 0:
-            sols = out
-    for i, s in enumerate(sols):
-        q[i, joints_full] = np.asarray(s.q, float)[:n_joints]
-        ok[i] = bool(s.success)
-        searches[i] = int(s.searches)
-        iters[i] = int(s.iterations)
+            first = out
+    qp, ok, searches, iters = first
+    q = np.zeros((len(T), dof))
+    q[:, joints_full] = qp[:, :n_joints]
     return q, ok, searches, iters, dt
+
+
+def split_chunks(n: int, parts: int) -> list:
+    """``parts`` contiguous ``(start, stop)`` ranges covering ``range(n)`` in order, sizes
+    differing by at most one (the first ``n % parts`` one longer); fewer ranges when
+    ``n < parts`` (no empty range), none when ``n == 0``."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n must be a non-negative integer, got {n!r}")
+    if isinstance(parts, bool) or not isinstance(parts, (int, np.integer)) or parts < 1:
+        raise ValueError(f"parts must be a positive integer, got {parts!r}")
+    parts = min(int(parts), int(n))
+    if parts == 0:
+        return []
+    base, extra = divmod(int(n), parts)
+    out, a = [], 0
+    for i in range(parts):
+        b = a + base + (1 if i < extra else 0)
+        out.append((a, b))
+        a = b
+    return out
+
+
+def merge_chunks(results, ranges, n: int):
+    """Inverse of splitting: the per-chunk ``(q, success, searches, iterations)`` tuples of
+    ``ranges`` put back into arrays of ``n`` rows in target order. The ranges must cover
+    ``range(n)`` exactly once."""
+    if len(results) != len(ranges):
+        raise ValueError(f"results has {len(results)} chunks, ranges {len(ranges)}")
+    covered = np.zeros(n, np.int64)
+    for a, b in ranges:
+        covered[a:b] += 1
+    if not np.all(covered == 1):
+        raise ValueError("ranges must cover every target exactly once")
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros(0, bool), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    width = next(np.asarray(r[0]).shape[1] for r in results)
+    q = np.zeros((n, width))
+    ok = np.zeros(n, bool)
+    searches = np.zeros(n, np.int64)
+    iters = np.zeros(n, np.int64)
+    for (a, b), (qc, okc, sc, ic) in zip(ranges, results):
+        if len(qc) != b - a:
+            raise ValueError(f"chunk ({a}, {b}) came back with {len(qc)} rows")
+        q[a:b], ok[a:b], searches[a:b], iters[a:b] = qc, okc, sc, ic
+    return q, ok, searches, iters
+
+
+# Worker processes of the parallel ik_LM rows: each builds its own rtb robot once (in the
+# pool's initializer) from the segment items, so only targets and answers cross processes.
+_WORKER: dict = {}
+
+
+def _peer_worker_init(items, api: str, kw: dict):
+    rtb = importlib.import_module("roboticstoolbox")
+    ets, robot = peer_from_segments(rtb, items)
+    solver = {"ets": ets.ik_LM, "robot": robot.ik_LM}[api]
+    _WORKER.update(solver=solver, kw=dict(kw))
+    T0 = np.asarray(ets.fkine(np.zeros(ets.n)).A, float)   # warm the solver once
+    solver(np.ascontiguousarray(T0), **kw)
+
+
+def _peer_worker_ready(_):
+    time.sleep(0.02)      # hold this worker so that the other workers take the other pings
+    return os.getpid()
+
+
+def _peer_worker_solve(T_chunk):
+    return solve_each(_WORKER["solver"], T_chunk, **_WORKER["kw"])
+
+
+def run_peer_pool(items, T, workers: int, kw: dict, api: str = "ets",
+                  start_method: str = "spawn", repeat: int = 1) -> dict:
+    """``ik_LM`` on ``workers`` processes of a ``multiprocessing`` pool: each worker builds
+    the robot of ``items`` once; the targets are split into ``workers`` contiguous chunks
+    (:func:`split_chunks`), one task each. ``seconds`` is the wall time of the whole parallel
+    map (fastest of ``repeat``; answers from the first), ``startup_s`` the time from creating
+    the pool until every worker had built its robot and answered (not in ``seconds``).
+    Returns a dict with ``q`` (N, n_path), ``success``, ``searches``, ``iterations``,
+    ``seconds``, ``startup_s``, ``workers`` and ``pids`` (distinct worker processes seen)."""
+    import multiprocessing as mp
+    ranges = split_chunks(len(T), workers)
+    chunks = [np.ascontiguousarray(T[a:b]) for a, b in ranges]
+    ctx = mp.get_context(start_method)
+    t0 = time.perf_counter()
+    with ctx.Pool(processes=workers, initializer=_peer_worker_init,
+                  initargs=(items, api, kw)) as pool:
+        pids = set()
+        for _ in range(50):   # every worker has run its initializer once it answers a ping
+            pids.update(pool.map(_peer_worker_ready, range(workers), chunksize=1))
+            if len(pids) >= workers:
+                break
+        startup = time.perf_counter() - t0
+        best = np.inf
+        for r in range(max(int(repeat), 1)):
+            t1 = time.perf_counter()
+            parts = pool.map(_peer_worker_solve, chunks, chunksize=1)
+            best = min(best, time.perf_counter() - t1)
+            if r == 0:
+                first = parts
+    q, ok, searches, iters = merge_chunks(first, ranges, len(T))
+    return dict(q=q, success=ok, searches=searches, iterations=iters, seconds=best,
+                startup_s=startup, workers=workers, pids=sorted(pids))
 
 
 def peer_kwargs(a, tol=None):
@@ -302,13 +464,60 @@ def peer_kwargs(a, tol=None):
                 joint_limits=True, method="chan", k=a.k)
 
 
-# ---------------------------------------------------------------------- main
+# ---------------------------------------------------------------------- tables
 def _fmt_table(rows, cols):
     head = " | ".join(c for c, _ in cols)
     lines = ["| " + head + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for r in rows:
         lines.append("| " + " | ".join(f(r) for _, f in cols) + " |")
     return "\n".join(lines)
+
+
+def _num(key, fmt):
+    return lambda r: "" if r.get(key) is None else format(r[key], fmt)
+
+
+def add_ratios(rows, parallel_workers: int):
+    """Set ``x_parallel`` / ``x_single`` on every jaxik row: its warm solves/s divided by
+    those of the same robot's ``ik_LM`` row on ``parallel_workers`` workers / on one worker
+    (None where that row is missing). Returns ``rows``."""
+    for r in rows:
+        if r["library"] != "jaxik":
+            continue
+        for key, w in (("x_parallel", parallel_workers), ("x_single", 1)):
+            peer = [p for p in rows if p["library"] == "rtb" and p["robot"] == r["robot"]
+                    and p["workers"] == w and p.get("api", "ets") == "ets"]
+            r[key] = r["solves_per_s"] / peer[0]["solves_per_s"] if peer else None
+    return rows
+
+
+def table_columns(parallel_workers: int):
+    return [("robot", lambda r: r["robot"]), ("solver", lambda r: r["solver"]),
+            ("workers", lambda r: "" if r.get("workers") is None else str(r["workers"])),
+            ("success %", _num("reported", ".2f")),
+            ("verified %", _num("verified", ".2f")),
+            ("false ok", lambda r: str(r["false_successes"])),
+            ("solves/s warm", _num("solves_per_s", ".0f")),
+            ("verified/s", _num("verified_per_s", ".0f")),
+            ("run s", _num("seconds", ".3f")),
+            ("cold 1st call s", _num("first_call_s", ".2f")),
+            ("pool start-up s", _num("startup_s", ".2f")),
+            (f"jaxik/ik_LM ({parallel_workers} workers)", _num("x_parallel", ".2f")),
+            ("jaxik/ik_LM (1 worker)", _num("x_single", ".2f"))]
+
+
+def text_table(rows, cols) -> str:
+    """The rows as an aligned plain-text table (numbers right-aligned)."""
+    cells = [[c for c, _ in cols]] + [[f(r) for _, f in cols] for r in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(cols))]
+    out = []
+    for k, row in enumerate(cells):
+        parts = []
+        for i, c in enumerate(row):
+            left = i < 2 or k == 0
+            parts.append(c.ljust(widths[i]) if left else c.rjust(widths[i]))
+        out.append("  ".join(parts).rstrip())
+    return "\n".join(out)
 
 
 def tol_sweep(rtb, a, robots):
@@ -343,18 +552,32 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=10000, help="targets per robot (default 10000)")
     ap.add_argument("--quick", action="store_true", help="n = 200")
-    ap.add_argument("--robots", default=",".join(ROBOTS))
+    ap.add_argument("--robots", default=",".join(ROBOTS),
+                    help=f"comma-separated robot names (default {','.join(ROBOTS)})")
     ap.add_argument("--seed", type=int, default=1, help="seed of the random target configs")
+    ap.add_argument("--warmup-seed", type=int, default=None,
+                    help="seed of jaxik's warm-up (cold call) target set (default seed + 1)")
+    ap.add_argument("--jaxik-config", default="",
+                    help="also time solve_batch with this config (a row of its own)")
+    ap.add_argument("--jaxik-seeds", default="",
+                    help="also time solve_batch with these seeds, e.g. kdtree:10 (with "
+                         "--jaxik-config when both are given)")
+    ap.add_argument("--no-jaxik-default", action="store_true",
+                    help="leave out the row of jaxik's defaults")
     ap.add_argument("--tol", type=float, default=DEFAULT_TOL, help="ik_LM tol (on 1/2 |e|^2)")
     ap.add_argument("--ilimit", type=int, default=30, help="ik_LM iterations per search")
     ap.add_argument("--slimit", type=int, default=100, help="ik_LM searches (random restarts)")
     ap.add_argument("--k", type=float, default=1.0, help="ik_LM Chan damping gain")
-    ap.add_argument("--peer-apis", default="ets,robot",
-                    help="which ik_LM entry points to time: ets (ETS.ik_LM), robot (Robot.ik_LM)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="ik_LM worker processes of the parallel row (default os.cpu_count())")
+    ap.add_argument("--start-method", default="spawn", choices=("spawn", "forkserver", "fork"),
+                    help="multiprocessing start method of the ik_LM pool (default spawn: "
+                         "forking a process that runs JAX's threads can deadlock)")
+    ap.add_argument("--peer-apis", default="ets",
+                    help="ik_LM entry points to time: ets (ETS.ik_LM), robot (Robot.ik_LM, "
+                         "which wraps each target in a spatialmath SE3 first)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="timed passes per solver; the fastest is reported (shared machines)")
-    ap.add_argument("--extra-seeds", default="",
-                    help="further jaxik multi-start strategies to add as rows, e.g. kdtree:3")
     ap.add_argument("--tol-sweep", action="store_true",
                     help="only sweep ik_LM's tol and show which values pass the strict check")
     ap.add_argument("--sweep-n", type=int, default=500)
@@ -363,7 +586,20 @@ def main(argv=None):
     ap.add_argument("--out", default=str(_REPO / "benchmarks" / "out"))
     a = ap.parse_args(argv)
     n = 200 if a.quick else a.n
+    if n < 1:
+        raise SystemExit(f"bench_peers: --n must be positive, got {n}")
+    if a.workers < 1:
+        raise SystemExit(f"bench_peers: --workers must be positive, got {a.workers}")
     robots = [r for r in a.robots.split(",") if r]
+    unknown = [r for r in robots if r not in jaxik.robot_names()]
+    if unknown:
+        raise SystemExit(f"bench_peers: unknown robot(s) {unknown}; known: {jaxik.robot_names()}")
+    apis = [p for p in a.peer_apis.split(",") if p]
+    if any(p not in ("ets", "robot") for p in apis):
+        raise SystemExit(f"bench_peers: --peer-apis takes ets and/or robot, got {a.peer_apis!r}")
+    warm_seed = a.seed + 1 if a.warmup_seed is None else a.warmup_seed
+    if warm_seed == a.seed:
+        raise SystemExit("bench_peers: --warmup-seed must differ from --seed")
 
     rtb = ensure_peer(install=not a.no_install)
     rtb_version = importlib.metadata.version(PEER_PACKAGE) if rtb is not None else None
@@ -371,8 +607,9 @@ def main(argv=None):
     header = (f"jaxik {jaxik.__version__} ({Path(jaxik.__file__).parent}), jax {jax.__version__}, "
               f"numpy {np.__version__}, {PEER_PACKAGE} {rtb_version or 'not installed'}, "
               f"python {platform.python_version()}, {platform.machine()} "
-              f"{platform.processor() or ''}, {os.cpu_count()} cpus, "
-              f"load average {load[0]:.2f} at start, devices {jax.devices()}")
+              f"{platform.processor() or ''}, os.cpu_count() {os.cpu_count()}, "
+              f"machine load (1/5/15 min) {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} "
+              f"at start, devices {jax.devices()}")
     print(header)
     if a.tol_sweep:
         if rtb is None:
@@ -380,86 +617,97 @@ def main(argv=None):
         tol_sweep(rtb, a, robots)
         return
 
-    single_cfg = jaxik.RECOMMENDED_CONFIG + "-STRICT"
+    jaxik_runs = [] if a.no_jaxik_default else [{}]
+    custom = jaxik_kwargs(a.jaxik_config, a.jaxik_seeds)
+    if custom:
+        jaxik_runs.append(custom)
+    pk = peer_kwargs(a)
     peer_desc = (f"ik_LM method=chan k={a.k:g} tol={a.tol:g} ilimit={a.ilimit} "
                  f"slimit={a.slimit} joint_limits=True")
-    print(f"n={n} targets per robot (seed {a.seed}); jaxik config {single_cfg}, "
-          f"seeds {jaxik.RECOMMENDED_SEEDS} / single start; peer {peer_desc}")
+    worker_counts = sorted({1, int(a.workers)})
+    print(f"n={n} targets per robot (seed {a.seed}; jaxik's cold call on seed {warm_seed}); "
+          f"jaxik rows: {', '.join(jaxik_label(k) for k in jaxik_runs) or 'none'}; "
+          f"peer {peer_desc} on {' and '.join(map(str, worker_counts))} worker process(es) "
+          f"({a.start_method}), targets split into contiguous chunks")
     print(f"success is re-checked with jaxik FK: pos <= {POS_TOL:g} m, rot <= {ROT_TOL:g} rad, "
-          "limited joints in range")
-    cols = [("robot", lambda r: r["robot"]), ("solver", lambda r: r["solver"]),
-            ("reported %", lambda r: f"{r['reported']:.2f}"),
-            ("verified %", lambda r: f"{r['verified']:.2f}"),
-            ("solves/s", lambda r: f"{r['solves_per_s']:.0f}"),
-            ("verified/s", lambda r: f"{r['verified_per_s']:.0f}"),
-            ("run s", lambda r: f"{r['seconds']:.2f}"),
-            ("1st call s", lambda r: "" if r["first_call_s"] is None
-             else f"{r['first_call_s']:.2f}")]
-    print(f"{'robot':15s} {'solver':34s} {'reported %':>10s} {'verified %':>10s} "
-          f"{'solves/s':>9s} {'verified/s':>10s} {'run s':>7s} {'1st call s':>10s}")
+          "limited joints in range ('verified %')", flush=True)
     rows = []
 
-    def emit(row):
-        rows.append(row)
-        fc = "" if row["first_call_s"] is None else f"{row['first_call_s']:.2f}"
-        print(f"{row['robot']:15s} {row['solver']:34s} {row['reported']:10.2f} "
-              f"{row['verified']:10.2f} {row['solves_per_s']:9.0f} "
-              f"{row['verified_per_s']:10.0f} {row['seconds']:7.2f} {fc:>10s}", flush=True)
-
-    def record(name, solver, chain, T, q, ok, dt, first=None, extra=""):
+    def record(name, solver, chain, T, q, ok, dt, library, workers=None, first=None,
+               startup=None, api="ets", notes=""):
         chk = strict_check(chain, q, T, ok)
-        emit(dict(robot=name, solver=solver, n=len(T), reported=100 * ok.mean(),
-                  verified=100 * chk["verified"].mean(),
-                  false_successes=int(np.sum(ok & ~chk["verified"])),
-                  solves_per_s=len(T) / dt, verified_per_s=chk["verified"].sum() / dt,
-                  seconds=dt, first_call_s=first, notes=extra))
+        row = dict(robot=name, solver=solver, library=library, api=api, workers=workers,
+                   n=len(T), reported=100 * ok.mean(), verified=100 * chk["verified"].mean(),
+                   false_successes=int(np.sum(ok & ~chk["verified"])),
+                   solves_per_s=len(T) / dt, verified_per_s=chk["verified"].sum() / dt,
+                   seconds=dt, first_call_s=first, startup_s=startup, x_parallel=None,
+                   x_single=None, notes=notes)
+        rows.append(row)
+        print(f"  {name}: {solver}" + ("" if workers is None else f" x{workers}")
+              + f": verified {row['verified']:.2f} %, {row['solves_per_s']:.0f} solves/s warm"
+              + ("" if first is None else f", cold first call {first:.2f} s")
+              + ("" if startup is None else f", pool start-up {startup:.2f} s"), flush=True)
 
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = np.asarray(jaxik.ee_poses(chain, chain.random_q((n,), seed=a.seed)))[:, 0]
-        extra = [(x, f"jaxik {x}") for x in a.extra_seeds.split(",") if x]
-        for seeds, label in [(jaxik.RECOMMENDED_SEEDS, f"jaxik {jaxik.RECOMMENDED_SEEDS}"),
-                             (None, "jaxik single start")] + extra:
-            res, first, dt = run_jaxik(chain, T, seeds, a.repeat)
-            record(name, label, chain, T, np.asarray(res.q), np.asarray(res.success), dt, first,
-                   f"{single_cfg}; mean iterations {np.mean(res.iterations):.1f}")
+        T = jaxik_targets(chain, n, a.seed)
+        T_warm = jaxik_targets(chain, n, warm_seed)
+        for kw in jaxik_runs:
+            res, q, ok, cold, dt = run_jaxik(chain, T, T_warm, kw, a.repeat)
+            record(name, jaxik_label(kw), chain, T, q, ok, dt, "jaxik", first=cold,
+                   notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
+                         f"load {os.getloadavg()[0]:.2f}")
         if rtb is None:
             continue
         ets, robot, joints = build_peer(rtb, chain)
         fk_err = check_peer_fk(chain, ets, robot, joints)
-        for api in [p for p in a.peer_apis.split(",") if p]:
-            solver = {"ets": ets.ik_LM, "robot": robot.ik_LM}[api]
-            q, ok, searches, iters, dt = run_peer(solver, T, len(joints), joints, chain.dof,
-                                                  a.repeat, **peer_kwargs(a))
-            record(name, f"rtb {'ETS' if api == 'ets' else 'Robot'}.ik_LM (python loop)", chain,
-                   T, q, ok, dt, None,
-                   f"{peer_desc}; fkine vs jaxik {fk_err:.1e}; mean searches "
-                   f"{searches.mean():.2f}, mean iterations {iters.mean():.1f}")
+        items, _ = serial_segments(chain)
+        for api in apis:
+            label = f"rtb {'ETS' if api == 'ets' else 'Robot'}.ik_LM"
+            for w in worker_counts:
+                out = run_peer_pool(items, T, w, pk, api, a.start_method, a.repeat)
+                q = np.zeros((n, chain.dof))
+                q[:, joints] = out["q"][:, :len(joints)]
+                record(name, label, chain, T, q, out["success"], out["seconds"], "rtb",
+                       workers=w, startup=out["startup_s"], api=api,
+                       notes=f"{peer_desc}; {len(out['pids'])} worker processes seen; "
+                             f"fkine vs jaxik {fk_err:.1e}; mean searches "
+                             f"{out['searches'].mean():.2f}, mean iterations "
+                             f"{out['iterations'].mean():.1f}; load {os.getloadavg()[0]:.2f}")
 
+    add_ratios(rows, int(a.workers))
+    cols = table_columns(int(a.workers))
+    print()
+    print(text_table(rows, cols))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    fields = ["robot", "solver", "n", "reported", "verified", "false_successes",
-              "solves_per_s", "verified_per_s", "seconds", "first_call_s", "notes"]
+    fields = ["robot", "solver", "workers", "n", "reported", "verified", "false_successes",
+              "solves_per_s", "verified_per_s", "seconds", "first_call_s", "startup_s",
+              "x_parallel", "x_single", "notes"]
     with open(out / "peers.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
             w.writerow({k: r[k] for k in fields})
     md = [f"# jaxik vs roboticstoolbox-python ik_LM (n = {n} per robot)", "", header, "",
-          f"- targets: `jaxik.ee_poses(chain, chain.random_q(({n},), seed={a.seed}))`",
-          f"- jaxik: `solve_batch(chain, T, config=\"{single_cfg}\", "
-          f"seeds=\"{jaxik.RECOMMENDED_SEEDS}\")` and the same without seeds (single start); "
-          "'1st call s' includes compilation (and the seed bank), 'run s' is the fastest timed call after it",
-          f"- peer: {peer_desc}, one call per target from a Python loop, single thread; robot "
-          "built from jaxik's chain data as an `rtb.ETS`, fkine checked against "
-          f"`jaxik.ee_poses` to {FK_CHECK_TOL:g}",
+          f"- targets: `jaxik.ee_poses(chain, chain.random_q(({n},), seed={a.seed}))`, the "
+          "same for every solver",
+          "- jaxik: " + "; ".join(f"`{jaxik_label(k)}`" for k in jaxik_runs)
+          + f"; 'cold 1st call s' is a first call on another {n} targets (seed {warm_seed}; "
+          "compilation included), 'run s' the fastest timed call after it",
+          f"- peer: {peer_desc}; one call per target in a `multiprocessing` pool "
+          f"({a.start_method}) of 1 and of {a.workers} worker processes (os.cpu_count() = "
+          f"{os.cpu_count()}), each building its own `rtb.ETS` from jaxik's chain data once; "
+          "the targets in contiguous chunks, one per worker; 'run s' is the wall time of the "
+          "whole parallel map, 'pool start-up s' (not in 'run s') the time until every worker "
+          f"had built its robot; fkine checked against `jaxik.ee_poses` to {FK_CHECK_TOL:g}",
           f"- 'verified': reported success re-checked with jaxik FK (pos <= {POS_TOL:g} m, "
-          f"rot <= {ROT_TOL:g} rad, limited joints in range); 'verified/s' = verified "
-          "solves per second",
+          f"rot <= {ROT_TOL:g} rad, limited joints in range); 'false ok': reported but not "
+          "verified; 'verified/s' = verified solves per second",
+          "- 'jaxik/ik_LM': jaxik's warm solves/s over ik_LM's on the same robot",
           f"- wall-clock timings, fastest of {max(a.repeat, 1)} timed pass(es), on the "
           "machine above (it may have been shared with other work: see the load average)", "",
-          _fmt_table(rows, cols + [("false ok", lambda r: str(r["false_successes"])),
-                                   ("notes", lambda r: r["notes"])]), ""]
+          _fmt_table(rows, cols + [("notes", lambda r: r["notes"])]), ""]
     (out / "peers.md").write_text("\n".join(md))
     print(f"wrote {out / 'peers.csv'} and {out / 'peers.md'}")
 

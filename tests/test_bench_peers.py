@@ -156,3 +156,232 @@ def test_peer_model_and_ik_lm_round_trip(bp):
     q, ok, searches, iters, dt = bp.run_peer(ets.ik_LM, T, len(joints), joints, chain.dof, **kw)
     assert ok.all() and np.all(searches >= 1) and dt > 0
     np.testing.assert_array_equal(bp.strict_check(chain, q, T, ok)["verified"], ok)
+
+
+# ---------------------------------------------------------------------- parallel peer helpers
+@pytest.mark.parametrize("n,parts", [(10, 3), (10000, 2), (7, 7), (3, 5), (1, 1), (200, 16)])
+def test_split_chunks_contiguous_balanced_cover(bp, n, parts):
+    ranges = bp.split_chunks(n, parts)
+    assert len(ranges) == min(n, parts)
+    assert ranges[0][0] == 0 and ranges[-1][1] == n
+    for (a, b), (c, _) in zip(ranges, ranges[1:]):
+        assert b == c                                   # contiguous, in order
+    sizes = [b - a for a, b in ranges]
+    assert min(sizes) >= 1 and max(sizes) - min(sizes) <= 1
+    assert sorted(sizes, reverse=True) == sizes        # the longer chunks come first
+    assert sum(sizes) == n
+
+
+def test_split_chunks_edge_cases_and_bad_input(bp):
+    assert bp.split_chunks(0, 4) == []
+    assert bp.split_chunks(5, 2) == [(0, 3), (3, 5)]
+    for bad_n in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="n must"):
+            bp.split_chunks(bad_n, 2)
+    for bad_parts in (0, -3, 1.0, False):
+        with pytest.raises(ValueError, match="parts must"):
+            bp.split_chunks(4, bad_parts)
+
+
+class _FakeSolution:
+    def __init__(self, q, success, searches, iterations):
+        self.q, self.success, self.searches, self.iterations = q, success, searches, iterations
+
+
+def _fake_solver(T, shift=0.0):
+    """A deterministic stand-in for ik_LM: q from the target's translation, success when the
+    x coordinate is positive."""
+    x, y, z = T[:3, 3]
+    return _FakeSolution(np.array([x, y, z + shift]), x > 0, 1 + int(abs(y) * 10) % 3,
+                         int(abs(z) * 100) % 7)
+
+
+def _targets(n, seed=0):
+    rng = np.random.default_rng(seed)
+    T = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    T[:, :3, 3] = rng.normal(size=(n, 3))
+    return T
+
+
+def test_solve_each_collects_every_answer(bp):
+    T = _targets(9)
+    q, ok, searches, iters = bp.solve_each(_fake_solver, T, shift=0.5)
+    np.testing.assert_array_equal(q, T[:, :3, 3] + [0, 0, 0.5])
+    np.testing.assert_array_equal(ok, T[:, 0, 3] > 0)
+    assert searches.dtype.kind == "i" and iters.dtype.kind == "i"
+    for i in range(9):
+        s = _fake_solver(T[i])
+        assert (searches[i], iters[i]) == (s.searches, s.iterations)
+
+
+def test_chunked_answers_merge_back_in_target_order(bp):
+    T = _targets(23, seed=3)
+    whole = bp.solve_each(_fake_solver, T)
+    ranges = bp.split_chunks(len(T), 4)
+    parts = [bp.solve_each(_fake_solver, T[a:b]) for a, b in ranges]
+    merged = bp.merge_chunks(parts, ranges, len(T))
+    for m, w in zip(merged, whole):
+        np.testing.assert_array_equal(m, w)
+    # order of the chunk results matters: swapped chunks are put where their ranges say
+    rev = bp.merge_chunks(parts[::-1], ranges[::-1], len(T))
+    np.testing.assert_array_equal(rev[0], whole[0])
+
+
+def test_merge_chunks_refuses_bad_coverage(bp):
+    T = _targets(6)
+    ranges = [(0, 3), (3, 6)]
+    parts = [bp.solve_each(_fake_solver, T[a:b]) for a, b in ranges]
+    with pytest.raises(ValueError, match="exactly once"):
+        bp.merge_chunks(parts, [(0, 3), (2, 5)], 6)
+    with pytest.raises(ValueError, match="chunks"):
+        bp.merge_chunks(parts[:1], ranges, 6)
+    with pytest.raises(ValueError, match="rows"):
+        bp.merge_chunks([parts[0], parts[0]], [(0, 3), (3, 5)], 5)
+
+
+def test_run_peer_puts_path_joints_in_place(bp):
+    T = _targets(5, seed=1)
+    q, ok, searches, iters, dt = bp.run_peer(_fake_solver, T, 3, [4, 0, 2], 6, repeat=2)
+    assert q.shape == (5, 6) and dt > 0
+    np.testing.assert_array_equal(q[:, [4, 0, 2]], T[:, :3, 3])
+    np.testing.assert_array_equal(q[:, [1, 3, 5]], 0)
+
+
+class _FakeRTB:
+    """Just enough of roboticstoolbox's ET / ETS / Robot to check that the peer model is the
+    product of the segment items in order (fkine computed here with numpy)."""
+
+    class ET:
+        @staticmethod
+        def SE3(T):
+            return ("SE3", np.array(T))
+
+        @staticmethod
+        def Rz():
+            return ("Rz", None)
+
+        @staticmethod
+        def tz():
+            return ("tz", None)
+
+    class ETS:
+        def __init__(self, items):
+            self.items = list(items)
+            self.n = sum(k != "SE3" for k, _ in self.items)
+            self.qlim = None
+
+        def fkine(self, q):
+            T, j = np.eye(4), 0
+            for kind, v in self.items:
+                if kind == "SE3":
+                    T = T @ v
+                    continue
+                M = np.eye(4)
+                if kind == "Rz":
+                    c, s = np.cos(q[j]), np.sin(q[j])
+                    M[:2, :2] = [[c, -s], [s, c]]
+                else:
+                    M[2, 3] = q[j]
+                T, j = T @ M, j + 1
+
+            class _SE3:
+                A = T
+            return _SE3()
+
+    class Robot:
+        def __init__(self, ets, name):
+            self.ets, self.name, self.qlim = ets, name, None
+
+        def fkine(self, q):
+            return self.ets.fkine(q)
+
+
+@pytest.mark.parametrize("name", ["puma", "exo"])
+def test_build_peer_with_a_fake_toolbox_matches_jaxik_fk(bp, name):
+    chain = jaxik.load_robot(name)
+    ets, robot, joints = bp.build_peer(_FakeRTB, chain)
+    assert ets.n == chain.dof and robot.name == f"{chain.name}_rtb"
+    lo, hi = chain.nominal_limits()
+    np.testing.assert_allclose(ets.qlim, np.stack([lo, hi]))
+    np.testing.assert_allclose(robot.qlim, np.stack([lo, hi]))
+    assert bp.check_peer_fk(chain, ets, robot, joints, n=12) <= 1e-9
+    # a model with one joint's axis wrong is refused before anything is timed
+    k = next(i for i, (kind, _) in enumerate(ets.items) if kind == "Rz")
+    ets.items[k] = ("tz", None)
+    with pytest.raises(RuntimeError, match="disagrees"):
+        bp.check_peer_fk(chain, ets, robot, joints, n=12)
+
+
+# ---------------------------------------------------------------------- jaxik rows, tables
+def test_jaxik_kwargs_and_label(bp):
+    assert bp.jaxik_kwargs() == {} and bp.jaxik_kwargs("", "") == {}
+    assert bp.jaxik_label({}) == "jaxik solve_batch(chain, T)"
+    kw = bp.jaxik_kwargs("DLS-STRICT", "kdtree:10")
+    assert kw == {"config": "DLS-STRICT", "seeds": "kdtree:10"}
+    assert bp.jaxik_label(kw) == \
+        "jaxik solve_batch(chain, T, config='DLS-STRICT', seeds='kdtree:10')"
+
+
+def _row(robot, library, sps, workers=None, **kw):
+    r = dict(robot=robot, solver=f"{library} x", library=library, api="ets", workers=workers,
+             reported=100.0, verified=99.5, false_successes=1, solves_per_s=sps,
+             verified_per_s=sps * 0.995, seconds=200 / sps, first_call_s=None, startup_s=None,
+             x_parallel=None, x_single=None, notes="")
+    r.update(kw)
+    return r
+
+
+def test_add_ratios_divides_by_the_same_robots_peer_rows(bp):
+    rows = [_row("puma", "jaxik", 30000.0, first_call_s=4.2),
+            _row("puma", "rtb", 6000.0, workers=1), _row("puma", "rtb", 10000.0, workers=2),
+            _row("pa10", "jaxik", 5000.0), _row("pa10", "rtb", 2500.0, workers=2),
+            _row("pa10", "rtb", 99.0, workers=1, api="robot")]
+    bp.add_ratios(rows, 2)
+    assert rows[0]["x_parallel"] == pytest.approx(3.0)
+    assert rows[0]["x_single"] == pytest.approx(5.0)
+    assert rows[3]["x_parallel"] == pytest.approx(2.0)
+    assert rows[3]["x_single"] is None           # no 1-worker ETS row for pa10
+    assert all(r["x_parallel"] is None for r in rows if r["library"] == "rtb")
+
+
+def test_tables_show_every_row_and_blank_missing_values(bp):
+    rows = bp.add_ratios([_row("puma", "jaxik", 30000.0, first_call_s=4.234),
+                          _row("puma", "rtb", 10000.0, workers=2, startup_s=2.5)], 2)
+    cols = bp.table_columns(2)
+    names = [c for c, _ in cols]
+    for want in ("success %", "verified %", "solves/s warm", "cold 1st call s",
+                 "pool start-up s", "jaxik/ik_LM (2 workers)", "workers"):
+        assert want in names
+    md = bp._fmt_table(rows, cols).splitlines()
+    assert len(md) == 4 and md[1].count("---") == len(cols)
+    cells = [c.strip() for c in md[2].strip("|").split("|")]
+    got = dict(zip(names, cells))
+    assert got["solves/s warm"] == "30000" and got["cold 1st call s"] == "4.23"
+    assert got["jaxik/ik_LM (2 workers)"] == "3.00" and got["workers"] == ""
+    assert got["pool start-up s"] == "" and got["jaxik/ik_LM (1 worker)"] == ""
+    peer = dict(zip(names, [c.strip() for c in md[3].strip("|").split("|")]))
+    assert peer["workers"] == "2" and peer["pool start-up s"] == "2.50"
+    assert peer["cold 1st call s"] == ""
+    text = bp.text_table(rows, cols).splitlines()
+    assert len(text) == 3 and text[0].startswith("robot")
+    assert "30000" in text[1] and "3.00" in text[1] and "2.50" in text[2]
+
+
+def test_parallel_ik_lm_pool_round_trip(monkeypatch):
+    pytest.importorskip("roboticstoolbox")
+    # the spawned workers import this module by name, so load it the way they will
+    monkeypatch.syspath_prepend(str(_PATH.parent))
+    monkeypatch.delitem(__import__("sys").modules, "bench_peers", raising=False)
+    mod = importlib.import_module("bench_peers")
+    chain = jaxik.load_robot("puma")
+    items, joints = mod.serial_segments(chain)
+    T = np.asarray(jaxik.ee_poses(chain, chain.random_q((6,), seed=5)))[:, 0]
+    kw = dict(ilimit=30, slimit=100, tol=mod.DEFAULT_TOL, joint_limits=True, method="chan",
+              k=1.0)
+    out = mod.run_peer_pool(items, T, 2, kw)
+    assert out["workers"] == 2 and len(out["pids"]) == 2 and out["startup_s"] > 0
+    assert out["seconds"] > 0 and out["q"].shape == (6, len(joints))
+    q = np.zeros((6, chain.dof))
+    q[:, joints] = out["q"]
+    chk = mod.strict_check(chain, q, T, out["success"])
+    assert out["success"].all() and chk["verified"].all()
