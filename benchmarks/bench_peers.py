@@ -274,6 +274,11 @@ def strict_check(chain, q, T_target, reported, ee: int = 0, pos_tol=POS_TOL, rot
 
 
 # ---------------------------------------------------------------------- solvers
+def _load1() -> float:
+    """The machine's 1-minute load average (nan where the platform has none)."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
 def jaxik_targets(chain, n: int, seed: int) -> np.ndarray:
     """``(n, 4, 4)`` reachable targets of the first end effector:
     ``jaxik.ee_poses(chain, chain.random_q((n,), seed))``."""
@@ -656,7 +661,7 @@ def main(argv=None):
             res, q, ok, cold, dt = run_jaxik(chain, T, T_warm, kw, a.repeat)
             record(name, jaxik_label(kw), chain, T, q, ok, dt, "jaxik", first=cold,
                    notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
-                         f"load {os.getloadavg()[0]:.2f}")
+                         f"load {_load1():.2f}")
         if rtb is None:
             continue
         ets, robot, joints = build_peer(rtb, chain)
@@ -673,7 +678,7 @@ def main(argv=None):
                        notes=f"{peer_desc}; {len(out['pids'])} worker processes seen; "
                              f"fkine vs jaxik {fk_err:.1e}; mean searches "
                              f"{out['searches'].mean():.2f}, mean iterations "
-                             f"{out['iterations'].mean():.1f}; load {os.getloadavg()[0]:.2f}")
+                             f"{out['iterations'].mean():.1f}; load {_load1():.2f}")
 
     add_ratios(rows, int(a.workers))
     cols = table_columns(int(a.workers))
