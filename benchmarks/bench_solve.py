@@ -1,36 +1,104 @@
-"""Benchmark: batched IK throughput of jaxik.solvers against a naive jax baseline.
+"""Benchmark: jaxik's default solver (``jaxik.solve`` / ``jaxik.solve_batch`` with no config and
+no seeds) on fresh random targets, plus the older baseline and multi-start tables.
 
-Setting (issue 4): PA10 and PR2 right arm, N reachable random targets (FK of uniform random
-in-limit configurations), thesis start configuration q0 = q_l + 0.3 (q_h - q_l),
-DLS(ADF) + VJM(TM) + DiCaCo+AxInPr(ijk), MNI 60, strict tolerance (position <= 1e-6 m and
-rotation <= 1e-6 rad), float64.
+    python benchmarks/bench_solve.py --seed S           # defaults + latency + startup + float32
+    python benchmarks/bench_solve.py --quick            # the same with n = 500 targets per robot
+    python benchmarks/bench_solve.py --scaling [--scaling-max 1000000]   # ... and the scaling table
+    python benchmarks/bench_solve.py --only defaults|latency|startup|float32|scaling|baseline|strategies
+    python benchmarks/bench_solve.py --csv out/run      # also writes out/run_<table>.csv
 
-Baseline, same settings, in the same run: ``jax.vmap`` of a straightforward
-``lax.while_loop`` DLS-ADF step built on ``jax.jacfwd`` of a 4x4-matmul forward kinematics
-and ``jnp.linalg.solve``.
+Run from a checkout: the script puts its own checkout first on ``sys.path`` (and on the
+``PYTHONPATH`` of the start-up subprocess), so an installed copy of jaxik is never measured.
+The script enables float64 (``jax_enable_x64``) for itself; jaxik never changes it.
 
-    python benchmarks/bench_solve.py [--n 10000] [--robots pa10,pr2_right_arm]
+Targets. Every table draws reachable targets ``jaxik.fk(chain, chain.random_q((n,), seed))``
+(float64, uniform random in-limit configurations) from ``--seed`` (default 0). Tolerances and
+settings are tuned on seeds that were used before, so an acceptance run must pass a seed that
+was never used for tuning (and say which). Where a table makes a "cold" first call, it is on a
+different target set of the same size drawn with ``seed + 1000``, so the timed call solves
+targets that nothing has seen.
 
-A second table (issue 5) runs multi-start strategies (``solve_batch(..., seeds=...)``) on
-PUMA, PA10, PR2 right arm and EXO (``--strategy-robots``), each at the thesis criterion
-(10 mm per coordinate / 1 degree per axis, limits respected) and at the strict tolerance, for
-the settings of ``--strategies`` (``CONFIG@SEEDS`` items separated by ``;``; default: jaxik's
-recommended settings, then the thesis's Test 10 setting with kd-tree and parallel trials).
-Every reported success is re-checked with jaxik's forward kinematics. ``--only strategies``
-or ``--only baseline`` runs one table.
+Re-check. Every claimed success is re-judged by :func:`jaxik.metrics.success.recheck`: float64
+forward kinematics of the returned ``q``, geodesic criterion (position distance and rotation
+angle of ``R_a R_d^T``) at 1e-6 m and 1e-6 rad unless a table says otherwise, and every limited
+joint within its limits. ``verified %`` is the share of all targets that are claimed *and*
+pass the re-check; ``false`` counts claims that fail it (it should be 0).
 
-Compile and run time are reported separately (run time after ``block_until_ready``, best of
-``--repeat`` runs).
+Tables (default: defaults, latency, startup and float32; scaling only with ``--scaling``):
+
+* ``defaults`` (``--robots``, default puma, pa10, pr2_right_arm, exo, panda, ur5, iiwa14;
+  ``--n`` targets each, 10000, ``--quick`` 500): ``solve_batch(chain, T)`` with jaxik's
+  defaults (``jaxik.DEFAULT_CONFIG``, Levenberg-Marquardt at 1e-6 m / 1e-6 rad, with
+  ``jaxik.DEFAULT_SEEDS``). 'cold s' is the wall time of the first call of the robot (on the
+  seed + 1000 set; compilation included); 'solves/s' is n over the wall time of the next call,
+  on the fresh targets (after ``block_until_ready``). 'mean it' and 'mean trials' are the means
+  of ``IKResult.iterations`` (summed over a target's trials) and ``IKResult.n_trials``. 'load'
+  is the 1-minute load average (``os.getloadavg``) right after the row was measured.
+* ``latency`` (``--latency-robots``, default puma, pa10, pr2_right_arm): one target per call,
+  ``jaxik.solve(chain, T[i])`` then ``jax.block_until_ready``, wall time per call;
+  ``--latency-warmup`` (20) warm-up calls on seed + 1000 targets (the first one's time, which
+  compiles, is 'cold s'), then ``--latency-calls`` (300) timed calls on fresh targets: median,
+  p90, p99 and max ms, success % and verified % of the timed calls.
+* ``startup``: a fresh ``python -c`` subprocess with an empty temporary ``JAXIK_CACHE``
+  directory, ``JAX_COMPILATION_CACHE_DIR`` removed from its environment and
+  ``JAX_ENABLE_COMPILATION_CACHE=false``; it imports jax, enables x64, imports jaxik, draws
+  ``--startup-n`` (1000) PA10 targets and runs ``jaxik.solve_batch(chain, T)``. 'wall s' is the
+  parent's ``time.perf_counter`` around ``subprocess.run`` (interpreter start-up and exit
+  included); the child prints its own split from its first statement: 'import s' (jax +
+  jaxik), 'targets s' (load the robot, FK of the targets), 'solve s' (the first solve_batch,
+  compilation included), and its success and verified %.
+* ``float32`` (``--float32-robots``, default puma, pa10, pr2_right_arm): the same targets as
+  the float64 run (reused from the defaults table of the same invocation when it ran, else
+  measured here the same way), cast with ``T.astype(np.float32)`` (cold call on the seed + 1000
+  set cast likewise), solved with the defaults, which then work in float32 at
+  ``jaxik.solvers.lm.FLOAT32_TOLERANCES``. Columns: float64 and float32 warm solves/s and their
+  ratio, success % of both, and the float32 answers re-checked by float64 FK against the
+  float32 targets (cast back to float64) at the float32 tolerances ('ver f32tol %', 'false')
+  and at 1e-6 m / 1e-6 rad ('meets 1e-6 %'): what a float32 caller gets.
+* ``scaling`` (``--scaling`` or ``--only scaling``; ``--scaling-robot`` pa10): n = 1e3, 1e4,
+  1e5, ... up to ``--scaling-max`` (default 1e5; 1e4 with ``--quick``; 1e6 to go further):
+  cold call on a seed + 1000 set of size n, then the timed ``solve_batch`` on fresh targets:
+  warm solves/s, success %, verified %, the process's peak RSS (``resource.getrusage``
+  ``ru_maxrss``, monotone over the whole run, so run ``--only scaling`` for a clean figure) and
+  its current RSS (``/proc/self/statm``, nan elsewhere) after each size.
+* ``baseline`` (``--only baseline``; ``--baseline-robots`` pa10, pr2_right_arm): the thesis
+  setting DLS(ADF) + VJM(TM) + DiCaCo+AxInPr(ijk), MNI 60, strict tolerance (1e-6 m / 1e-6
+  rad), start q0 = q_l + 0.3 (q_h - q_l), through ``jaxik.solve`` and ``jaxik.solve_batch``,
+  against a naive ``jax.vmap`` of a ``lax.while_loop`` DLS-ADF step built on ``jax.jacfwd``
+  of a 4x4-matmul FK and ``jnp.linalg.solve``; compile and run time separately (run time best
+  of ``--repeat``).
+* ``strategies`` (``--only strategies``; ``--strategy-robots`` puma, pa10, pr2_right_arm,
+  exo): multi-start settings ``--strategies`` (``CONFIG@SEEDS`` items separated by ``;``;
+  default: the recommended cascade, then the thesis's Test 10 setting with kd-tree and parallel
+  trials), each at the thesis criterion (10 mm per coordinate / 1 degree per axis) and at the
+  strict one, every success re-checked.
+
+Each table is printed as aligned text; ``--csv PREFIX`` also writes ``PREFIX_<table>.csv``.
+The header states jax's version and backend, the CPU count and the load average at the start.
+All timings are wall clock on whatever threads XLA's CPU backend takes; on a shared machine
+read them together with the 'load' column.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
-import jax
+# measure the checkout this script lives in, not whatever copy of jaxik is installed
+_REPO = Path(__file__).resolve().parents[1]
+if str(_REPO) not in sys.path:
+    sys.path.insert(0, str(_REPO))
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # a benchmark script may choose the precision
 import jax.numpy as jnp  # noqa: E402
@@ -41,13 +109,364 @@ from jaxik.metrics.success import recheck as success_recheck  # noqa: E402
 from jaxik import solve, solve_batch  # noqa: E402
 from jaxik.solvers import SolverConfig  # noqa: E402
 from jaxik.solvers.inputs import default_q0  # noqa: E402
+from jaxik.solvers.lm import FLOAT32_TOLERANCES  # noqa: E402
 
 CFG = dict(method="dls", damping="adaptive", joint_limits="vjm_trig", metric="DiCaCo+AxInPr(ijk)",
            criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6, max_iters=60, damping_factor=0.4,
            damping_gain=2.0)
 
+DEFAULT_ROBOTS = "puma,pa10,pr2_right_arm,exo,panda,ur5,iiwa14"
+SHORT_ROBOTS = "puma,pa10,pr2_right_arm"
+STRICT = (1e-6, 1e-6)          # metres, radians
+COLD_OFFSET = 1000             # the cold call's targets: seed + COLD_OFFSET
+TABLES = ("defaults", "latency", "startup", "float32", "scaling", "baseline", "strategies")
+DEFAULT_TABLES = ("defaults", "latency", "startup", "float32")
 
-# ---------------------------------------------------------------------- naive baseline
+
+# ---------------------------------------------------------------------- shared helpers
+def load1() -> float:
+    """The machine's 1-minute load average (nan where the platform has none)."""
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
+def targets(chain, n: int, seed: int) -> np.ndarray:
+    """``(n, 4, 4)`` float64 reachable targets ``jaxik.fk(chain, chain.random_q((n,), seed))``."""
+    return np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)), np.float64)
+
+
+def verify(chain, T, r, pos_tol: float = STRICT[0], rot_tol: float = STRICT[1]) -> dict:
+    """Claimed successes of result ``r`` re-judged in float64 (``q`` and ``T`` cast up):
+    jaxik's FK of ``r.q``, geodesic criterion at ``pos_tol`` / ``rot_tol``, limited joints in
+    range. Returns numpy arrays ``claimed``, ``passes`` (the re-check alone), ``verified``
+    (claimed and passes) and the count ``false`` of claims that fail the re-check."""
+    q = np.asarray(r.q, np.float64)
+    T = np.asarray(T, np.float64)
+    claimed = np.asarray(r.success, bool).reshape(-1)
+    passes = success_recheck(chain, q, T, "geodesic", pos_tol, rot_tol,
+                             require_in_range=True).reshape(-1)
+    return dict(claimed=claimed, passes=passes, verified=claimed & passes,
+                false=int(np.sum(claimed & ~passes)))
+
+
+def run_blocked(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` and its wall time in seconds, after ``block_until_ready``."""
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    jax.block_until_ready(out)
+    return out, time.perf_counter() - t0
+
+
+def latency_stats(times_s) -> dict:
+    """Median, p90, p99 and max (milliseconds) of per-call wall times given in seconds
+    (linear-interpolation percentiles, ``numpy.percentile``'s default)."""
+    ms = 1e3 * np.asarray(times_s, np.float64)
+    if ms.size == 0:
+        raise ValueError("times_s: no timings")
+    p50, p90, p99 = np.percentile(ms, [50, 90, 99])
+    return dict(median_ms=float(p50), p90_ms=float(p90), p99_ms=float(p99),
+                max_ms=float(ms.max()))
+
+
+def scaling_sizes(max_n: int) -> list:
+    """1e3, 1e4, ... up to ``max_n`` (at least 1000)."""
+    if max_n < 1000:
+        raise ValueError(f"scaling_max must be at least 1000, got {max_n}")
+    out, n = [], 1000
+    while n <= max_n:
+        out.append(n)
+        n *= 10
+    return out
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far (MiB; ``ru_maxrss`` is KiB on Linux and
+    bytes on macOS), nan where ``resource`` is missing."""
+    try:
+        import resource
+    except ImportError:
+        return float("nan")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
+
+
+def current_rss_mib() -> float:
+    """Current resident set size (MiB) from ``/proc/self/statm``; nan where there is none."""
+    try:
+        with open("/proc/self/statm") as f:
+            pages = int(f.read().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / (1024.0 * 1024.0)
+    except (OSError, ValueError, IndexError, AttributeError):
+        return float("nan")
+
+
+def format_table(columns, rows) -> str:
+    """Aligned text: ``columns`` is a list of ``(header, format)`` (a format spec such as
+    ``".2f"`` or ``",.0f"``; ``""`` for text, left-aligned), ``rows`` tuples in column order.
+    Numeric columns are right-aligned; nan prints as ``nan``."""
+    cells = [[format(v, f) if not (isinstance(v, float) and np.isnan(v)) else "nan"
+              for v, (_, f) in zip(row, columns)] for row in rows]
+    widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, (h, _) in enumerate(columns)]
+
+    def line(vals):
+        return " ".join(v.ljust(w) if f == "" else v.rjust(w)
+                        for v, w, (_, f) in zip(vals, widths, columns)).rstrip()
+
+    hdr = line([h for h, _ in columns])
+    return "\n".join([hdr, "-" * len(hdr)] + [line(c) for c in cells])
+
+
+def csv_path(prefix: str, table: str) -> str:
+    """``PREFIX_<table>.csv`` (a trailing ``.csv`` on the prefix is dropped)."""
+    base = prefix[:-4] if prefix.endswith(".csv") else prefix
+    return f"{base}_{table}.csv"
+
+
+def emit(args, table: str, title: str, columns, csv_names, rows):
+    """Print the table (title, then aligned text) and, with ``--csv``, write it."""
+    print(f"\n{title}")
+    print(format_table(columns, rows), flush=True)
+    if args.csv:
+        path = csv_path(args.csv, table)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(csv_names)
+            w.writerows(rows)
+        print(f"(written {path})", flush=True)
+
+
+def robot_list(text: str) -> list:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise ValueError(f"robot list is empty: {text!r}")
+    return names
+
+
+# ---------------------------------------------------------------------- defaults table
+def run_defaults(chain, n: int, seed: int, dtype=np.float64) -> dict:
+    """Cold call (seed + 1000 targets), then the timed call on the ``seed`` targets, both with
+    jaxik's defaults, targets cast to ``dtype``. Returns the float64 targets ``T``, the result
+    and both times."""
+    T = targets(chain, n, seed)
+    Tc = targets(chain, n, seed + COLD_OFFSET)
+    _, cold = run_blocked(solve_batch, chain, Tc.astype(dtype))
+    Tin = T.astype(dtype)
+    r, warm = run_blocked(solve_batch, chain, Tin)
+    return dict(T=T, T_in=Tin, r=r, cold_s=cold, warm_s=warm, n=n)
+
+
+def defaults_table(args, cache: dict):
+    rows = []
+    print(f"\ndefaults: jaxik.solve_batch(chain, T) with no config (DEFAULT_CONFIG, "
+          f"seeds={jaxik.DEFAULT_SEEDS!r}), n={args.n} fresh float64 targets per robot "
+          f"(seed {args.seed}); verified = claimed and re-checked by float64 FK at 1e-6 m / "
+          f"1e-6 rad geodesic with limited joints in range", flush=True)
+    for name in robot_list(args.robots):
+        chain = jaxik.load_robot(name)
+        m = run_defaults(chain, args.n, args.seed)
+        cache[name] = m
+        r = m["r"]
+        v = verify(chain, m["T"], r)
+        rows.append((name, chain.dof, args.n, 100 * v["claimed"].mean(),
+                     100 * v["verified"].mean(), v["false"], args.n / m["warm_s"], m["cold_s"],
+                     float(np.mean(r.iterations)), float(np.mean(r.n_trials)), load1()))
+        print(f"  {name}: done ({m['cold_s']:.1f} s cold, {m['warm_s']:.2f} s warm)", flush=True)
+    cols = [("robot", ""), ("dof", "d"), ("n", "d"), ("success %", ".2f"),
+            ("verified %", ".2f"), ("false", "d"), ("solves/s", ",.0f"), ("cold s", ".2f"),
+            ("mean it", ".1f"), ("mean trials", ".2f"), ("load", ".2f")]
+    emit(args, "defaults", "defaults table", cols,
+         ["robot", "dof", "n", "success_pct", "verified_pct", "false_claims",
+          "warm_solves_per_s", "cold_first_call_s", "mean_iterations", "mean_n_trials",
+          "load1"], rows)
+    return rows
+
+
+# ---------------------------------------------------------------------- latency table
+def latency_table(args):
+    rows = []
+    nw, nc = args.latency_warmup, args.latency_calls
+    if nw < 1 or nc < 1:
+        raise ValueError(f"latency_warmup and latency_calls must be >= 1, got {nw}, {nc}")
+    print(f"\nlatency: jaxik.solve(chain, T[i]) one target per call, defaults, float64; "
+          f"{nw} warm-up calls (seed {args.seed + COLD_OFFSET}), then {nc} timed calls on "
+          f"fresh targets (seed {args.seed}), wall time per call after block_until_ready",
+          flush=True)
+    for name in robot_list(args.latency_robots):
+        chain = jaxik.load_robot(name)
+        Tw = targets(chain, nw, args.seed + COLD_OFFSET)
+        T = targets(chain, nc, args.seed)
+        cold = np.nan
+        for i in range(nw):
+            _, t = run_blocked(solve, chain, Tw[i])
+            if i == 0:
+                cold = t
+        times, qs, oks = [], [], []
+        for i in range(nc):
+            r, t = run_blocked(solve, chain, T[i])
+            times.append(t)
+            qs.append(np.asarray(r.q))
+            oks.append(bool(np.asarray(r.success)))
+        v = verify(chain, T, SimpleNamespace(q=np.stack(qs), success=np.asarray(oks)))
+        s = latency_stats(times)
+        rows.append((name, nc, s["median_ms"], s["p90_ms"], s["p99_ms"], s["max_ms"], cold,
+                     100 * v["claimed"].mean(), 100 * v["verified"].mean(), v["false"],
+                     load1()))
+    cols = [("robot", ""), ("calls", "d"), ("median ms", ".3f"), ("p90 ms", ".3f"),
+            ("p99 ms", ".3f"), ("max ms", ".3f"), ("cold s", ".2f"), ("success %", ".2f"),
+            ("verified %", ".2f"), ("false", "d"), ("load", ".2f")]
+    emit(args, "latency", "latency table", cols,
+         ["robot", "calls", "median_ms", "p90_ms", "p99_ms", "max_ms", "cold_first_call_s",
+          "success_pct", "verified_pct", "false_claims", "load1"], rows)
+    return rows
+
+
+# ---------------------------------------------------------------------- startup table
+STARTUP_CHILD = r"""
+import time
+t0 = time.perf_counter()
+import json, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+import jaxik
+from jaxik.metrics.success import recheck
+t1 = time.perf_counter()
+n, seed = int(sys.argv[1]), int(sys.argv[2])
+chain = jaxik.load_robot("pa10")
+T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)))
+t2 = time.perf_counter()
+r = jaxik.solve_batch(chain, T)
+jax.block_until_ready(r)
+t3 = time.perf_counter()
+ok = np.asarray(r.success, bool).reshape(-1)
+passes = recheck(chain, np.asarray(r.q), T, "geodesic", 1e-6, 1e-6, require_in_range=True)
+print(json.dumps(dict(import_s=t1 - t0, targets_s=t2 - t1, solve_s=t3 - t2,
+                      success_pct=100 * float(ok.mean()),
+                      verified_pct=100 * float((ok & passes.reshape(-1)).mean()),
+                      false=int(np.sum(ok & ~passes.reshape(-1))),
+                      jaxik_file=jaxik.__file__)))
+"""
+
+
+def startup_env(cache_dir: str, base=None) -> dict:
+    """The start-up child's environment: ``base`` (default ``os.environ``) with
+    ``JAXIK_CACHE=cache_dir``, ``JAX_ENABLE_COMPILATION_CACHE=false``, no
+    ``JAX_COMPILATION_CACHE_DIR``, and this checkout first on ``PYTHONPATH``."""
+    env = dict(os.environ if base is None else base)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
+    env["JAXIK_CACHE"] = str(cache_dir)
+    old = env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = str(_REPO) + (os.pathsep + old if old else "")
+    return env
+
+
+def run_startup(n: int, seed: int, timeout: float = 600.0) -> dict:
+    """One fresh-process run (see the module docstring); returns the child's split plus
+    ``wall_s``."""
+    with tempfile.TemporaryDirectory(prefix="jaxik_startup_") as tmp:
+        env = startup_env(tmp)
+        t0 = time.perf_counter()
+        p = subprocess.run([sys.executable, "-c", STARTUP_CHILD, str(n), str(seed)], env=env,
+                           capture_output=True, text=True, timeout=timeout, cwd=tmp)
+        wall = time.perf_counter() - t0
+        left = sorted(os.listdir(tmp))
+    if p.returncode != 0:
+        raise RuntimeError(f"start-up subprocess failed (rc {p.returncode}):\n{p.stderr[-3000:]}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["wall_s"] = wall
+    out["cache_entries"] = len(left)
+    return out
+
+
+def startup_table(args):
+    print(f"\nstartup: fresh 'python -c' process, empty JAXIK_CACHE, no persistent "
+          f"compilation cache; imports jax + jaxik, {args.startup_n} PA10 targets (seed "
+          f"{args.seed}), one jaxik.solve_batch(chain, T) with the defaults", flush=True)
+    s = run_startup(args.startup_n, args.seed)
+    if Path(s["jaxik_file"]).resolve().parents[1] != _REPO:
+        print(f"warning: the child imported {s['jaxik_file']}, not this checkout", flush=True)
+    rows = [("pa10", args.startup_n, s["wall_s"], s["import_s"], s["targets_s"], s["solve_s"],
+             s["success_pct"], s["verified_pct"], s["false"], load1())]
+    cols = [("robot", ""), ("n", "d"), ("wall s", ".2f"), ("import s", ".2f"),
+            ("targets s", ".2f"), ("solve s", ".2f"), ("success %", ".2f"),
+            ("verified %", ".2f"), ("false", "d"), ("load", ".2f")]
+    emit(args, "startup", "startup table (wall = whole subprocess, interpreter start and exit "
+         "included)", cols,
+         ["robot", "n", "wall_s", "import_s", "targets_s", "solve_s", "success_pct",
+          "verified_pct", "false_claims", "load1"], rows)
+    return rows
+
+
+# ---------------------------------------------------------------------- float32 table
+def float32_table(args, cache: dict):
+    p32, r32 = FLOAT32_TOLERANCES
+    print(f"\nfloat32: the same targets as float64, T.astype(np.float32), defaults (float32 "
+          f"tolerances {p32:g} m / {r32:g} rad); n={args.n} per robot (seed {args.seed}); the "
+          f"float32 answers re-checked by float64 FK against the float32 targets at the "
+          f"float32 tolerances and at 1e-6 m / 1e-6 rad", flush=True)
+    rows = []
+    for name in robot_list(args.float32_robots):
+        chain = jaxik.load_robot(name)
+        m64 = cache.get(name)
+        if m64 is None or m64["n"] != args.n:
+            m64 = run_defaults(chain, args.n, args.seed)
+            cache[name] = m64
+        m32 = run_defaults(chain, args.n, args.seed, np.float32)
+        T32 = m32["T_in"].astype(np.float64)
+        r = m32["r"]
+        if np.asarray(r.q).dtype != np.float32:
+            print(f"warning: {name}: float32 targets gave {np.asarray(r.q).dtype} answers",
+                  flush=True)
+        v_tol = verify(chain, T32, r, p32, r32)
+        v_strict = verify(chain, T32, r)
+        s64 = 100 * np.asarray(m64["r"].success, bool).mean()
+        rate64, rate32 = args.n / m64["warm_s"], args.n / m32["warm_s"]
+        rows.append((name, args.n, rate64, rate32, rate32 / rate64, m32["cold_s"], s64,
+                     100 * v_tol["claimed"].mean(), 100 * v_tol["verified"].mean(),
+                     v_tol["false"], 100 * v_strict["verified"].mean(),
+                     100 * v_strict["passes"].mean(), load1()))
+    cols = [("robot", ""), ("n", "d"), ("f64/s", ",.0f"), ("f32/s", ",.0f"),
+            ("f32/f64", ".2f"), ("f32 cold s", ".2f"), ("f64 succ %", ".2f"),
+            ("f32 succ %", ".2f"), ("ver f32tol %", ".2f"), ("false", "d"),
+            ("meets 1e-6 %", ".2f"), ("any 1e-6 %", ".2f"), ("load", ".2f")]
+    emit(args, "float32", "float32 table ('meets 1e-6 %': claimed and within 1e-6 m / 1e-6 "
+         "rad in float64; 'any 1e-6 %': within 1e-6 whether claimed or not)", cols,
+         ["robot", "n", "f64_solves_per_s", "f32_solves_per_s", "f32_over_f64",
+          "f32_cold_first_call_s", "f64_success_pct", "f32_success_pct",
+          "f32_verified_at_f32_tol_pct", "f32_false_claims_at_f32_tol",
+          "f32_claimed_and_meets_1e-6_pct", "f32_meets_1e-6_pct", "load1"], rows)
+    return rows
+
+
+# ---------------------------------------------------------------------- scaling table
+def scaling_table(args):
+    max_n = args.scaling_max if args.scaling_max is not None else (10000 if args.quick
+                                                                     else 100000)
+    name = args.scaling_robot
+    chain = jaxik.load_robot(name)
+    print(f"\nscaling: {name}, jaxik.solve_batch(chain, T) with the defaults, float64, "
+          f"n = {', '.join(f'{n:g}' for n in scaling_sizes(max_n))} (seed {args.seed}; cold "
+          f"call on a seed+{COLD_OFFSET} set of the same size first)", flush=True)
+    rows = []
+    for n in scaling_sizes(max_n):
+        m = run_defaults(chain, n, args.seed)
+        v = verify(chain, m["T"], m["r"])
+        rows.append((name, n, n / m["warm_s"], m["warm_s"], m["cold_s"],
+                     100 * v["claimed"].mean(), 100 * v["verified"].mean(), v["false"],
+                     peak_rss_mib(), current_rss_mib(), load1()))
+        del m, v
+        print(f"  n={n}: done", flush=True)
+    cols = [("robot", ""), ("n", ",d"), ("solves/s", ",.0f"), ("warm s", ".2f"),
+            ("cold s", ".2f"), ("success %", ".2f"), ("verified %", ".2f"), ("false", "d"),
+            ("peak RSS MiB", ",.0f"), ("RSS MiB", ",.0f"), ("load", ".2f")]
+    emit(args, "scaling", "scaling table (peak RSS: the whole process so far)", cols,
+         ["robot", "n", "warm_solves_per_s", "warm_s", "cold_first_call_s", "success_pct",
+          "verified_pct", "false_claims", "peak_rss_mib", "rss_mib", "load1"], rows)
+    return rows
+
+
+# ---------------------------------------------------------------------- baseline + strategies
 def naive_solver(chain):
     """vmap(while_loop(DLS-ADF step)) with jacfwd of a 4x4-matmul FK and jnp.linalg.solve."""
     pre = jnp.asarray(chain.pre)
@@ -151,7 +570,7 @@ def strategy_table(args):
     rows = []
     print(hdr, flush=True)
     print("-" * len(hdr), flush=True)
-    for name in args.strategy_robots.split(","):
+    for name in robot_list(args.strategy_robots):
         chain = jaxik.load_robot(name)
         T = np.asarray(jaxik.fk(chain, chain.random_q(args.n, seed=args.seed)))
         for item in items:
@@ -181,9 +600,8 @@ def strategy_table(args):
                     f"{row[5]:>9,.0f} {row[6]:>9,.0f} {row[7]:>7.1f} {row[8]:>9.1f}")
             print(line, flush=True)
     if args.csv:
-        import csv
-
-        path = args.csv.replace(".csv", "") + "_strategies.csv"
+        path = csv_path(args.csv, "strategies")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["robot", "config", "seeds", "thesis_pct", "strict_pct",
@@ -193,28 +611,12 @@ def strategy_table(args):
     return rows
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=10000)
-    ap.add_argument("--robots", default="pa10,pr2_right_arm")
-    ap.add_argument("--repeat", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--csv", default=None, help="also write the table as CSV")
-    ap.add_argument("--strategies", default=None,
-                    help="CONFIG@SEEDS items separated by ';' (default: recommended + thesis)")
-    ap.add_argument("--strategy-robots", default="puma,pa10,pr2_right_arm,exo")
-    ap.add_argument("--only", choices=("baseline", "strategies"), default=None)
-    args = ap.parse_args()
-    if args.only == "strategies":
-        strategy_table(args)
-        return
-    print(f"jaxik solve benchmark: N={args.n}, float64, strict 1e-6 m / 1e-6 rad, MNI 60")
-    print(f"machine: {platform.machine()} {platform.processor() or ''} cpus={os.cpu_count()}, "
-          f"python {platform.python_version()}, jax {jax.__version__}, "
-          f"backend {jax.default_backend()}")
+def baseline_table(args):
+    print(f"\nbaseline: N={args.n}, float64, strict 1e-6 m / 1e-6 rad, MNI 60, thesis setting "
+          f"DLS(ADF)-VJM(TM)-DiCaCo+AxInPr(ijk) against a naive vmap + jacfwd + solve")
     rows = []
     cfg = SolverConfig(**CFG)
-    for name in args.robots.split(","):
+    for name in robot_list(args.baseline_robots):
         chain = jaxik.load_robot(name)
         q = chain.random_q(args.n, seed=args.seed)
         T = jnp.asarray(jaxik.fk(chain, q))
@@ -241,17 +643,91 @@ def main():
     base = {r[0]: r[3] for r in rows if r[1].startswith("naive")}
     for r in rows:
         print(f"{r[0]:<15} {r[1]:<24} {100 * r[2]:>9.1f} {r[3]:>10,.0f} {r[4]:>8.1f} "
-              f"{r[5]:>9.2f} {r[6]:>7.2f} {r[3] / base[r[0]]:>7.1f}x")
+              f"{r[5]:>9.2f} {r[6]:>7.2f} {r[3] / base[r[0]]:>7.1f}x", flush=True)
     if args.csv:
-        import csv
-
-        with open(args.csv, "w", newline="") as f:
+        path = csv_path(args.csv, "baseline")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["robot", "solver", "success", "solves_per_s", "mean_iterations",
                         "compile_s", "run_s"])
             w.writerows(rows)
-    if args.only is None:
-        strategy_table(args)
+    return rows
+
+
+# ---------------------------------------------------------------------- command line
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=None,
+                    help="targets per robot (default 10000; 500 with --quick)")
+    ap.add_argument("--quick", action="store_true",
+                    help="n = 500 and scaling only to 1e4: a check that everything runs")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="target seed (default 0); an acceptance run must use a seed that was "
+                         "never used for tuning; the cold calls use seed + 1000")
+    ap.add_argument("--robots", default=DEFAULT_ROBOTS, help="defaults table robots")
+    ap.add_argument("--latency-robots", default=SHORT_ROBOTS)
+    ap.add_argument("--latency-warmup", type=int, default=20)
+    ap.add_argument("--latency-calls", type=int, default=300)
+    ap.add_argument("--startup-n", type=int, default=1000)
+    ap.add_argument("--float32-robots", default=SHORT_ROBOTS)
+    ap.add_argument("--scaling", action="store_true", help="also run the scaling table")
+    ap.add_argument("--scaling-max", type=int, default=None,
+                    help="largest n of the scaling table (default 1e5; 1e4 with --quick)")
+    ap.add_argument("--scaling-robot", default="pa10")
+    ap.add_argument("--baseline-robots", default="pa10,pr2_right_arm")
+    ap.add_argument("--repeat", type=int, default=2, help="baseline table: best of REPEAT runs")
+    ap.add_argument("--strategies", default=None,
+                    help="CONFIG@SEEDS items separated by ';' (default: recommended + thesis)")
+    ap.add_argument("--strategy-robots", default="puma,pa10,pr2_right_arm,exo")
+    ap.add_argument("--only", choices=TABLES, default=None, help="run one table")
+    ap.add_argument("--csv", default=None, metavar="PREFIX",
+                    help="also write each table as PREFIX_<table>.csv")
+    args = ap.parse_args(argv)
+    if args.n is None:
+        args.n = 500 if args.quick else 10000
+    if args.n < 1:
+        ap.error(f"--n must be >= 1, got {args.n}")
+    if args.scaling_max is not None and args.scaling_max < 1000:
+        ap.error(f"--scaling-max must be >= 1000, got {args.scaling_max}")
+    return args
+
+
+def selected_tables(args) -> tuple:
+    """The tables to run, in order: ``--only`` alone, else the default four (plus scaling
+    with ``--scaling``)."""
+    if args.only is not None:
+        return (args.only,)
+    return DEFAULT_TABLES + (("scaling",) if args.scaling else ())
+
+
+def header(args) -> str:
+    la = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return (f"jaxik solve benchmark: jax {jax.__version__} (backend {jax.default_backend()}), "
+            f"jaxik from {Path(jaxik.__file__).parent}, python {platform.python_version()}, "
+            f"{platform.machine()} cpus={os.cpu_count()}, load average "
+            f"{la[0]:.2f} {la[1]:.2f} {la[2]:.2f}; seed {args.seed}, n {args.n}")
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    print(header(args), flush=True)
+    cache = {}
+    for table in selected_tables(args):
+        if table == "defaults":
+            defaults_table(args, cache)
+        elif table == "latency":
+            latency_table(args)
+        elif table == "startup":
+            startup_table(args)
+        elif table == "float32":
+            float32_table(args, cache)
+        elif table == "scaling":
+            scaling_table(args)
+        elif table == "baseline":
+            baseline_table(args)
+        elif table == "strategies":
+            strategy_table(args)
 
 
 if __name__ == "__main__":
