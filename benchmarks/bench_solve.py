@@ -53,8 +53,10 @@ Tables (default: defaults, latency, startup and float32; scaling only with ``--s
   set cast likewise), solved with the defaults, which then work in float32 at
   ``jaxik.solvers.lm.FLOAT32_TOLERANCES``. Columns: float64 and float32 warm solves/s and their
   ratio, success % of both, and the float32 answers re-checked by float64 FK against the
-  float32 targets (cast back to float64) at the float32 tolerances ('ver f32tol %', 'false')
-  and at 1e-6 m / 1e-6 rad ('meets 1e-6 %'): what a float32 caller gets.
+  float32 targets (cast back to float64) at the float32 tolerances ('ver f32tol %', 'false';
+  'range only' counts the false claims whose pose passes but whose float32 joint values lie
+  outside the float64 limits, by at most 'max out rad') and at 1e-6 m / 1e-6 rad ('meets
+  1e-6 %'): what a float32 caller gets.
 * ``scaling`` (``--scaling`` or ``--only scaling``; ``--scaling-robot`` pa10): n = 1e3, 1e4,
   1e5, ... up to ``--scaling-max`` (default 1e5; 1e4 with ``--quick``; 1e6 to go further):
   cold call on a seed + 1000 set of size n, then the timed ``solve_batch`` on fresh targets:
@@ -137,15 +139,25 @@ def targets(chain, n: int, seed: int) -> np.ndarray:
 def verify(chain, T, r, pos_tol: float = STRICT[0], rot_tol: float = STRICT[1]) -> dict:
     """Claimed successes of result ``r`` re-judged in float64 (``q`` and ``T`` cast up):
     jaxik's FK of ``r.q``, geodesic criterion at ``pos_tol`` / ``rot_tol``, limited joints in
-    range. Returns numpy arrays ``claimed``, ``passes`` (the re-check alone), ``verified``
-    (claimed and passes) and the count ``false`` of claims that fail the re-check."""
+    range (+- 1e-12). Returns numpy arrays ``claimed``, ``pose_ok`` (the pose criterion
+    alone), ``passes`` (pose and range), ``verified`` (claimed and passes), the count ``false``
+    of claims that fail the re-check, of those ``false_range`` whose pose passes (a limited
+    joint out of range only), and ``range_excess`` (the largest distance in radians or metres
+    of a claimed answer's joint outside its limits, 0 when none is)."""
     q = np.asarray(r.q, np.float64)
     T = np.asarray(T, np.float64)
     claimed = np.asarray(r.success, bool).reshape(-1)
+    pose_ok = success_recheck(chain, q, T, "geodesic", pos_tol, rot_tol).reshape(-1)
     passes = success_recheck(chain, q, T, "geodesic", pos_tol, rot_tol,
                              require_in_range=True).reshape(-1)
-    return dict(claimed=claimed, passes=passes, verified=claimed & passes,
-                false=int(np.sum(claimed & ~passes)))
+    lim = np.asarray(chain.limited, bool)
+    lo, hi = np.asarray(chain.lower, np.float64), np.asarray(chain.upper, np.float64)
+    excess = np.where(lim, np.maximum(np.maximum(lo - q, q - hi), 0.0), 0.0)
+    excess = excess.reshape(claimed.size, -1).max(-1)
+    return dict(claimed=claimed, pose_ok=pose_ok, passes=passes, verified=claimed & passes,
+                false=int(np.sum(claimed & ~passes)),
+                false_range=int(np.sum(claimed & pose_ok & ~passes)),
+                range_excess=float(excess[claimed].max()) if claimed.any() else 0.0)
 
 
 def run_blocked(fn, *args, **kwargs):
@@ -424,17 +436,22 @@ def float32_table(args, cache: dict):
         rate64, rate32 = args.n / m64["warm_s"], args.n / m32["warm_s"]
         rows.append((name, args.n, rate64, rate32, rate32 / rate64, m32["cold_s"], s64,
                      100 * v_tol["claimed"].mean(), 100 * v_tol["verified"].mean(),
-                     v_tol["false"], 100 * v_strict["verified"].mean(),
+                     v_tol["false"], v_tol["false_range"], v_tol["range_excess"],
+                     100 * v_strict["verified"].mean(),
                      100 * v_strict["passes"].mean(), load1()))
     cols = [("robot", ""), ("n", "d"), ("f64/s", ",.0f"), ("f32/s", ",.0f"),
             ("f32/f64", ".2f"), ("f32 cold s", ".2f"), ("f64 succ %", ".2f"),
             ("f32 succ %", ".2f"), ("ver f32tol %", ".2f"), ("false", "d"),
-            ("meets 1e-6 %", ".2f"), ("any 1e-6 %", ".2f"), ("load", ".2f")]
-    emit(args, "float32", "float32 table ('meets 1e-6 %': claimed and within 1e-6 m / 1e-6 "
-         "rad in float64; 'any 1e-6 %': within 1e-6 whether claimed or not)", cols,
+            ("range only", "d"), ("max out rad", ".1e"), ("meets 1e-6 %", ".2f"),
+            ("any 1e-6 %", ".2f"), ("load", ".2f")]
+    emit(args, "float32", "float32 table ('false': claims failing the float64 re-check at the "
+         "float32 tolerances, 'range only' of them with the pose within tolerance but a limited "
+         "joint outside its float64 limits, by at most 'max out rad'; 'meets 1e-6 %': claimed "
+         "and within 1e-6 m / 1e-6 rad in float64, 'any 1e-6 %': whether claimed or not)", cols,
          ["robot", "n", "f64_solves_per_s", "f32_solves_per_s", "f32_over_f64",
           "f32_cold_first_call_s", "f64_success_pct", "f32_success_pct",
           "f32_verified_at_f32_tol_pct", "f32_false_claims_at_f32_tol",
+          "f32_false_claims_range_only", "f32_max_claimed_limit_excess",
           "f32_claimed_and_meets_1e-6_pct", "f32_meets_1e-6_pct", "load1"], rows)
     return rows
 

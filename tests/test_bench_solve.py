@@ -126,6 +126,9 @@ def test_verify_against_known_perturbations(bs):
     To = np.asarray(jaxik.fk(chain, qo))
     vo = bs.verify(chain, To, SimpleNamespace(q=qo, success=np.ones(6, bool)))
     assert vo["passes"].tolist() == [False] + [True] * 5 and vo["false"] == 1
+    assert vo["pose_ok"].all() and vo["false_range"] == 1
+    assert vo["range_excess"] == pytest.approx(0.1, abs=1e-12)
+    assert v["false_range"] == 0 and v["range_excess"] == 0.0
 
 
 def test_defaults_table_end_to_end(bs, tmp_path, capsys):
