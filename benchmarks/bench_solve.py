@@ -382,12 +382,10 @@ def run_startup(n: int, seed: int, timeout: float = 600.0) -> dict:
         p = subprocess.run([sys.executable, "-c", STARTUP_CHILD, str(n), str(seed)], env=env,
                            capture_output=True, text=True, timeout=timeout, cwd=tmp)
         wall = time.perf_counter() - t0
-        left = sorted(os.listdir(tmp))
     if p.returncode != 0:
         raise RuntimeError(f"start-up subprocess failed (rc {p.returncode}):\n{p.stderr[-3000:]}")
     out = json.loads(p.stdout.strip().splitlines()[-1])
     out["wall_s"] = wall
-    out["cache_entries"] = len(left)
     return out
 
 
