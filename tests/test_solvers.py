@@ -109,7 +109,7 @@ def test_invalid_combinations(chain, targets):
 # ---------------------------------------------------------------------- round trips
 @pytest.fixture(scope="module")
 def default_result(chain, targets):
-    return solve(chain, targets[0])   # DLS(ADF)-VJM(TM)-DiCaCo+AxInPr(ijk)-MNI60
+    return solve(chain, targets[0], config="THESIS")   # DLS(ADF)-VJM(TM)-DiCaCo+AxInPr(ijk)-MNI60
 
 
 def test_default_round_trip_success_rate(chain, targets, default_result):
@@ -221,17 +221,17 @@ def test_alone_equals_batch_of_1000(chain, targets, default_result):
     T = targets[0]
     big = default_result
     for i in [0, 5, 50, 200, 999]:
-        one = solve(chain, T[i])
+        one = solve(chain, T[i], config="THESIS")
         assert one.q.shape == (7,)
         for f, a, b in zip(big._fields, one, big):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[i], err_msg=f)
     perm = np.random.default_rng(0).permutation(1000)
-    pr = solve(chain, T[perm])
+    pr = solve(chain, T[perm], config="THESIS")
     for f, a, b in zip(big._fields, pr, big):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[perm], err_msg=f)
     # solve_batch (host rounds, compaction, chunks: other compiled programs): the same q and
     # every discrete field bitwise here; the residual norm may differ in its last bit
-    sb = solve_batch(chain, T[:304], chunk_size=128, round_iters=7)
+    sb = solve_batch(chain, T[:304], config="THESIS", chunk_size=128, round_iters=7)
     for f, a, b in zip(big._fields, sb, big):
         if f == "residual_norm":
             np.testing.assert_allclose(np.asarray(a), np.asarray(b)[:304], rtol=1e-12, atol=0)

@@ -52,22 +52,28 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help="seed of --random and of random restarts (default 0)")
     p.add_argument("--out", metavar="FILE", help="write solutions (.csv or .npz, layouts below)")
     p.add_argument("--config", default=None,
-                   help='thesis-style key, e.g. "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60" (default)')
+                   help='thesis-style key, e.g. "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60" or "THESIS" '
+                        '(default: jaxik.DEFAULT_CONFIG, 1e-6 m / 1e-6 rad with restarts)')
     p.add_argument("--mni", type=_int_at_least(1), default=None,
-                   help="maximum number of iterations")
+                   help="maximum number of iterations (of each trial with the default config)")
     p.add_argument("--strict", action="store_true",
                    help="strict success: position <= 1e-6 m and rotation <= 1e-6 rad")
     p.add_argument("--restarts", type=_int_at_least(0), default=0,
-                   help="random restarts for unsuccessful targets")
+                   help="random restarts for unsuccessful targets (default config: trials after "
+                        "the first, default 63)")
     p.add_argument("--seeds", metavar="STRATEGY", default=None,
                    help='multi-start strategy: "serial:K", "kdtree:K", "kdtree:K:parallel", '
                         '"parallel:K", "race:KEY1|KEY2", "stepwise:D", or a cascade "A,B" '
                         '(later stages only for targets still unsolved), e.g. '
-                        '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: one start)')
+                        '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: '
+                        '"restart:64" with the default config, one start with --config)')
     p.add_argument("--chunk", type=_int_at_least(1), default=4096,
                    help="lanes per device batch (a positive integer, default 4096)")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--no-warm", action="store_true",
+                   help="solve once (the time then includes compilation); by default the "
+                        "targets are solved a second time to report warm solves/s")
     p.set_defaults(func=run_solve)
     return p
 
@@ -130,31 +136,53 @@ def run_solve(args) -> int:
             over["max_iters"] = args.mni
         if args.strict:
             over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
-        cfg = make_config(args.config, **over)
-        t0 = time.perf_counter()
+        default = args.config is None
+        cfg = jaxik.DEFAULT_CONFIG.replace(**over) if default else \
+            make_config(args.config, **over)
+        if default and args.float32 and not args.strict:
+            from ..solvers.lm import FLOAT32_TOLERANCES
+            cfg = cfg.replace(pos_tol=FLOAT32_TOLERANCES[0], rot_tol=FLOAT32_TOLERANCES[1])
         seeds, extra = args.seeds, {}
         if args.restarts:
             if seeds:
                 raise ValueError("--restarts and --seeds cannot be combined: --seeds decides "
                                  "the starting points")
-            # q0, then up to K random starts of the full MNI each, for the unsolved targets
-            seeds = f"serial:{args.restarts + 1}"
-            extra["iters_per_trial"] = int(np.asarray(cfg.max_iters))
-        raw = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
-                                progress=not args.quiet, seeds=seeds, **extra)
-        dt = time.perf_counter() - t0
+            if default:
+                seeds = f"restart:{args.restarts + 1}"
+            else:
+                # q0, then up to K random starts of the full MNI each, for the unsolved targets
+                seeds = f"serial:{args.restarts + 1}"
+                extra["iters_per_trial"] = int(np.asarray(cfg.max_iters))
+
+        def run():
+            t0 = time.perf_counter()
+            r = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
+                                  progress=not args.quiet, seeds=seeds, **extra)
+            jax.block_until_ready(r)
+            return r, time.perf_counter() - t0
+
+        raw, dt_first = run()
+        dt_warm = None if args.no_warm else run()[1]
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     res = raw
     df = res.to_dataframe(joint_names=chain.active_joint_names)
     n = len(T)
     it = df["iterations"].to_numpy()
-    print(f"robot {chain.name} ({chain.dof} dof), {n} targets, config {cfg.name}"
+    name = "default (jaxik.DEFAULT_CONFIG)" if default else cfg.name
+    shown = seeds or (jaxik.DEFAULT_SEEDS if default else None)
+    print(f"robot {chain.name} ({chain.dof} dof), {n} targets, config {name}"
           f"{' (strict)' if args.strict else ''}"
-          f"{f', seeds {args.seeds}' if args.seeds else ''}")
+          f"{f', seeds {shown}' if shown else ''}, success at "
+          f"{float(np.asarray(cfg.pos_tol)):.3g} m / {float(np.asarray(cfg.rot_tol)):.3g} rad "
+          f"({cfg.criterion} criterion)")
     print(f"success {100 * df['success'].mean():.2f} %  (pose reached "
           f"{100 * df['reached'].mean():.2f} %, in range {100 * df['in_range'].mean():.2f} %)")
-    print(f"time {dt:.2f} s incl. compilation, {n / dt:,.0f} solves/s")
+    if dt_warm is None:
+        print(f"time {dt_first:.2f} s incl. compilation, {n / dt_first:,.0f} solves/s")
+    else:
+        print(f"first call {dt_first:.2f} s (compilation included)")
+        print(f"warm {dt_warm:.3f} s, {n / dt_warm:,.0f} solves/s")
     print(f"iterations mean {it.mean():.1f}, median {np.median(it):.0f}, max {it.max()}")
     ok = df["success"].to_numpy()
     if ok.any():

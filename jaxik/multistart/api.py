@@ -84,6 +84,10 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
             raise ValueError("bank is only used by the kdtree strategy; the restart strategy "
                              "draws its own seed bank")
         seed = _scalar_arg(seed, "seed", 0)
+        _scalar_arg(round_iters, "round_iters", 1)
+        if iters_per_trial is not None:
+            raise ValueError("iters_per_trial: the restart strategy's trials run up to "
+                             "config.max_iters iterations each; pass max_iters= instead")
         return plan, T, (q if q0 is not None else None), cfg, lead, None, seed, None, None
     seed = _scalar_arg(seed, "seed", 0)
     ri = _scalar_arg(round_iters, "round_iters", 1)
@@ -109,22 +113,48 @@ def _bucket(n: int) -> int:
     return b
 
 
-def _pool_call(chain, cfg, T, q, seed, plan: Plan) -> IKResult:
-    """The restart pool on ``T`` (N, 4, 4), padded to a power of two."""
+_DEVICE_CHAINS: dict = {}
+
+
+def _on_device(chain: Chain) -> Chain:
+    """The chain with its arrays on the device, kept per chain object (its numpy arrays would
+    otherwise be copied to the device on every call)."""
+    if not is_concrete(chain):
+        return chain
+    hit = _DEVICE_CHAINS.get(id(chain))
+    if hit is not None and hit[0] is chain:
+        return hit[1]
+    dev = jax.device_put(chain)
+    if len(_DEVICE_CHAINS) > 64:
+        _DEVICE_CHAINS.clear()
+    _DEVICE_CHAINS[id(chain)] = (chain, dev)
+    return dev
+
+
+@partial(jax.jit, static_argnames=("lanes", "bucket", "lead"))
+def _pool_entry(chain, cfg, T, q, bank, seed, k, *, lanes: int, bucket: int, lead: tuple):
+    """Pad the targets to ``bucket``, run the pool, cut and reshape: one program per call."""
+    N = T.shape[0]
+    valid = jnp.arange(bucket) < N
+    if bucket != N:
+        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype),
+                                                 (bucket - N, 4, 4))])
+        if q is not None:
+            q = jnp.concatenate([q, jnp.zeros((bucket - N, q.shape[1]), q.dtype)])
+    res = pool_solve(chain, cfg, T, valid, seed, k, q, bank, lanes=lanes)
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x[:N], lead + x.shape[1:]), res)
+
+
+def _pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
+    """The restart pool on ``T`` (N, 4, 4), padded to a power of two, results shaped
+    ``lead`` (default ``(N,)``)."""
     N = T.shape[0]
     B = _bucket(N)
-    valid = jnp.arange(B) < N
-    if B != N:
-        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype), (B - N, 4, 4))])
-        if q is not None:
-            q = jnp.concatenate([q, jnp.zeros((B - N, q.shape[1]), q.dtype)])
-    stage: Stage = plan.stages[0]
     bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
-    res = pool_solve(chain, cfg, T, valid, jnp.asarray(seed, jnp.int32),
-                     jnp.asarray(stage.k, jnp.int32), q, bank, lanes=lanes_for(B))
-    if B != N:
-        res = jax.tree_util.tree_map(lambda x: x[:N], res)
-    return res
+    chain = _on_device(chain)
+    seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
+    return _pool_entry(chain, cfg, T, q, bank, seed, np.int32(plan.stages[0].k),
+                       lanes=lanes_for(B), bucket=B, lead=(N,) if lead is None else lead)
 
 
 @partial(jax.jit, static_argnames=("plan",))
@@ -171,7 +201,7 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
         return _shape(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     if plan.is_restart:
-        return _shape(_pool_call(chain, cfg, T, q, seed, plan), lead)
+        return _pool_call(chain, cfg, T, q, seed, plan, tuple(lead))
     res = _solve_core(chain, cfg, T, q, index, jnp.asarray(seed, jnp.int32),
                       jnp.asarray(ri, jnp.int32), jnp.asarray(ipt, jnp.int32), plan=plan)
     return _shape(res, lead)

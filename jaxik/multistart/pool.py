@@ -54,9 +54,9 @@ SLOW_LIMIT = 3
 
 
 def lanes_for(n: int) -> int:
-    """Lanes of a pool for ``n`` targets: the next power of two, at least 4, at most
-    :data:`MAX_LANES`."""
-    p = 4
+    """Lanes of a pool for ``n`` targets: the next power of two, at most :data:`MAX_LANES`
+    (a lone target runs its trials one after the other, the cheapest way to answer one pose)."""
+    p = 1
     while p < n and p < MAX_LANES:
         p *= 2
     return p

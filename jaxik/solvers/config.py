@@ -26,7 +26,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .. import metrics as _metrics
 from . import tokens as _tokens
@@ -36,6 +35,8 @@ from .choices import (CRITERIA, CRITERION_ALIASES, DAMPING_ALIASES, DAMPINGS,
                       USES_DAMPING, WEIGHTING_ALIASES, WEIGHTINGS, default_damping,
                       default_in_range, default_reject_divergent, normalize_choice)
 from .redundancy import JointMidrange, ZghalCost
+from . import casting as _casting
+from . import validation as _validation
 from .validation import check_hyperparameters
 
 __all__ = [
@@ -224,7 +225,8 @@ class SolverConfig:
         if isinstance(self.objectives, list):
             s(self, "objectives", tuple(self.objectives))
         s(self, "metric", _metric_value(self.metric))
-        check_hyperparameters(self)
+        if not _validation.CASTING[0]:  # a cast of a checked config needs no second check
+            check_hyperparameters(self)
 
     # ------------------------------------------------------------------ derived
     @property
@@ -319,29 +321,10 @@ class SolverConfig:
         check_hyperparameters(self)
 
     def cast(self, dtype) -> "SolverConfig":
-        """All array leaves as jax arrays of ``dtype`` (``max_iters`` as int32), the metric's
+        """All array leaves as arrays of ``dtype`` (``max_iters`` as int32), the metric's
         floating-point leaves (weights) included, so that repeated calls with new values hit
-        the same compiled code. Concrete values become numpy arrays (cheaper to build than
-        device arrays; ``jit`` treats both alike)."""
-        def arr(x):
-            return x if isinstance(x, jax.core.Tracer) else np.asarray(x)
-
-        def conv(x):
-            a = arr(x)
-            if jnp.issubdtype(a.dtype, jnp.floating) or jnp.issubdtype(a.dtype, jnp.integer) \
-                    or a.dtype == jnp.bool_:
-                return a.astype(dtype)
-            return a
-
-        def conv_metric(x):
-            a = arr(x)
-            return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
-
-        changes = {name: jax.tree_util.tree_map(conv, getattr(self, name))
-                   for name in _DATA if name not in ("max_iters", "metric")}
-        return dataclasses.replace(
-            self, max_iters=arr(self.max_iters).astype(np.int32),
-            metric=jax.tree_util.tree_map(conv_metric, self.metric), **changes)
+        the same compiled code (:func:`jaxik.solvers.casting.cast_config`)."""
+        return _casting.cast_config(self, dtype)
 
 
 _FIELDS = [f.name for f in dataclasses.fields(SolverConfig)]

@@ -159,6 +159,25 @@ def default_q0(chain: Chain):
     return lo + 0.3 * (hi - lo)
 
 
+_VALID: dict = {}
+
+
+def _validated(cfg: SolverConfig, chain: Chain) -> None:
+    """``cfg.validate`` for this chain's structure, remembered for hashable configs (a
+    repeated call with the same config and robot does not check again)."""
+    try:
+        key = (cfg, chain.dof, chain.n_ee)
+        if key in _VALID:
+            return
+    except TypeError:
+        key = None
+    cfg.validate(chain, metric_size(cfg.metric))
+    if key is not None and is_concrete(cfg):
+        if len(_VALID) > 256:
+            _VALID.clear()
+        _VALID[key] = True
+
+
 def prepare(chain: Chain, T_target, q0, config, overrides):
     """Validate and convert the inputs of an IK entry point.
 
@@ -184,7 +203,7 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
                          f"leading shape {lead} + ({chain.dof},)") from None
     if is_concrete(q0) and q0.size and not np.isfinite(np.asarray(q0)).all():
         raise ValueError("q0 contains NaN or infinite values")
-    cfg.validate(chain, metric_size(cfg.metric))
+    _validated(cfg, chain)
     if is_concrete(cfg.pos_tol, cfg.rot_tol):
         check_tolerances(dtype, cfg.pos_tol, cfg.rot_tol, name="config.")
     cfg = cfg.cast(dtype)

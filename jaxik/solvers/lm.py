@@ -4,14 +4,12 @@ The default configuration (:data:`jaxik.DEFAULT_CONFIG`) is damped least squares
 adaptive damping that rejects residual-increasing steps (a Levenberg-Marquardt scheme,
 3.2.1.1), joints clamped into their limits, and the pose residual
 ``e = (p - p_d, log(R R_d^T))`` (``DiCaCo+ReOrVe(IDTY)``, 5.2.3). For that one configuration the
-residual's Jacobian is written in closed form instead of being obtained by autodiff:
-
-    ``d log(R R_d^T) = J_l^-1(phi) omega``,
-    ``J_l^-1(phi) = I - 1/2 [phi]x + (1/theta^2 - (1 + cos theta) / (2 theta sin theta)) [phi]x^2``
-
-(``phi`` the rotation vector, ``theta = |phi|``, ``omega`` the angular rows of the geometric
-Jacobian), so one iteration is one pass of forward kinematics with the geometric Jacobian, a
-3x3 correction and a 6x6 Cholesky solve. ``tests/test_pool.py`` checks :func:`evaluate`
+residual's Jacobian is taken in task space instead of per joint: the position rows are the
+linear rows of the geometric Jacobian, and the rotation rows are ``D omega`` with ``omega`` its
+angular rows and ``D = d log((I + [w]x) R R_d^T) / dw`` at ``w = 0`` (3x3, by autodiff: three
+forward-mode passes through the log instead of one per joint; analytically it is the inverse
+left Jacobian of SO(3) at the rotation vector). One iteration is then one pass of forward
+kinematics with the geometric Jacobian, a 3x3 product and a 6x6 Cholesky solve. ``tests/test_pool.py`` checks :func:`evaluate`
 against the generic autodiff error Jacobian of :mod:`jaxik.solvers.residual` and one
 :func:`step` against the generic driver.
 
@@ -22,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 
 from ..chain import Chain
@@ -70,10 +69,18 @@ def unsupported(cfg: SolverConfig) -> str | None:
     return "; ".join(bad) if bad else None
 
 
-def _skew_cols(a, B):
-    """``a x B[:, j]`` for every column of ``B`` (3, n)."""
-    return jnp.stack([a[1] * B[2] - a[2] * B[1], a[2] * B[0] - a[0] * B[2],
-                      a[0] * B[1] - a[1] * B[0]])
+def _log(R):
+    return log_from_quat(quat_from_matrix(R))
+
+
+def _dlog(Re):
+    """``d log((I + [w]x) Re) / dw`` at ``w = 0`` (3x3), by forward-mode autodiff: how the
+    rotation-vector residual moves with an angular velocity ``w`` of the end-effector."""
+    def f(w):
+        W = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]],
+                      dtype=Re.dtype)
+        return _log(Re + W @ Re)
+    return jax.jacfwd(f)(jnp.zeros((3,), Re.dtype))
 
 
 def evaluate(chain: Chain, q, R_target, p_target, ee: int = 0):
@@ -83,19 +90,12 @@ def evaluate(chain: Chain, q, R_target, p_target, ee: int = 0):
     R, p = T[:3, :3], T[:3, 3]
     ep = p - p_target
     Re = (R[:, None, :] * R_target[None, :, :]).sum(-1)        # R R_d^T
-    phi = log_from_quat(quat_from_matrix(Re))
-    th2 = dsum(phi * phi)
-    small = th2 < 1e-6
-    ths = jnp.sqrt(jnp.where(small, 1.0, th2))
-    # (1 - (theta/2) cot(theta/2)) / theta^2, Taylor series near 0
-    c = jnp.where(small, 1.0 / 12.0 + th2 / 720.0,
-                  (1.0 - 0.5 * ths * jnp.cos(0.5 * ths) / jnp.sin(0.5 * ths)) / (ths * ths))
-    W = J6[3:]
-    pW = _skew_cols(phi, W)
-    Jr = W - 0.5 * pW + c * _skew_cols(phi, pW)
+    phi = _log(Re)
+    Jr = _dlog(Re) @ J6[3:]
     e = jnp.concatenate([ep, phi])
     J = jnp.concatenate([J6[:3], Jr])
     pe2 = dsum(ep * ep)
+    th2 = dsum(phi * phi)
     return e, J, pe2 + th2, pe2, th2
 
 

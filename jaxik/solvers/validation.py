@@ -13,6 +13,9 @@ import numbers
 import jax
 import numpy as np
 
+#: True while :func:`jaxik.solvers.casting.cast_config` rebuilds an already checked config
+CASTING = [False]
+
 __all__ = ["check_hyperparameters", "concrete"]
 
 #: fields that must be finite and > 0

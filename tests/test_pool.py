@@ -1,0 +1,186 @@
+"""The default solver: the closed-form LM lane (jaxik.solvers.lm) and the restart pool
+(jaxik.multistart.pool) behind ``jaxik.solve(chain, T)`` with no config."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxik
+from jaxik.multistart import pool
+from jaxik.solvers import lm
+from jaxik.solvers.residual import error_jacobian, resolve_metric
+from jaxik.solvers.result import Status
+
+from reference import dh_fk
+
+TOL = 1e-6
+
+
+def _angle(Ra, Rb):
+    R = Ra @ Rb.T
+    c = (np.trace(R) - 1.0) / 2.0
+    s = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    return math.atan2(s, c)
+
+
+def _recheck(name, q, T, pos_tol=TOL, rot_tol=TOL):
+    """Independent numpy FK (straight from the robot's data file) at the strict criterion."""
+    ok = []
+    for qi, Ti in zip(np.asarray(q, np.float64), np.asarray(T, np.float64)):
+        F = dh_fk(name, qi)
+        ok.append(np.linalg.norm(F[:3, 3] - Ti[:3, 3]) <= pos_tol and
+                  _angle(F[:3, :3], Ti[:3, :3]) <= rot_tol)
+    return np.array(ok)
+
+
+def _targets(chain, n, seed):
+    return np.array(jaxik.fk(chain, chain.random_q((n,), seed)))
+
+
+@pytest.fixture(scope="module")
+def puma():
+    return jaxik.load_robot("puma")
+
+
+# ---------------------------------------------------------------------- the LM lane
+def test_lm_residual_and_jacobian_match_the_generic_autodiff_ones(rng):
+    chain = jaxik.load_robot("pa10")
+    metric = resolve_metric(lm.LM_METRIC_KEY)
+    qs = chain.random_q((6,), 3)
+    Ts = _targets(chain, 6, 4)
+    # include a target at the start itself and one nearly a half turn away in orientation
+    Ts[0] = np.asarray(jaxik.fk(chain, qs[0]))
+    F = np.asarray(jaxik.fk(chain, qs[2]))
+    a = np.pi - 1e-3
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    Ts[2] = F
+    Ts[2, :3, :3] = F[:3, :3] @ Rz
+    for q, T in zip(qs, Ts):
+        e, J, merit, pe2, th2 = lm.evaluate(chain, jnp.asarray(q), jnp.asarray(T[:3, :3]),
+                                            jnp.asarray(T[:3, 3]))
+        e_ref, J_ref, _, _ = error_jacobian(metric, chain, jnp.asarray(q), jnp.asarray(T), 0)
+        np.testing.assert_allclose(e, e_ref, atol=1e-12)
+        np.testing.assert_allclose(J, J_ref, atol=1e-9)
+        np.testing.assert_allclose(merit, np.sum(np.asarray(e_ref) ** 2), rtol=1e-12,
+                                   atol=1e-30)
+        np.testing.assert_allclose(pe2 + th2, merit, rtol=1e-12, atol=1e-30)
+    # and against central finite differences of the residual
+    q = jnp.asarray(qs[3])
+    T = jnp.asarray(Ts[3])
+    f = lambda x: lm.evaluate(chain, x, T[:3, :3], T[:3, 3])[0]  # noqa: E731
+    J = np.asarray(lm.evaluate(chain, q, T[:3, :3], T[:3, 3])[1])
+    h = 1e-6
+    Jfd = np.stack([(np.asarray(f(q.at[j].add(h))) - np.asarray(f(q.at[j].add(-h)))) / (2 * h)
+                    for j in range(chain.dof)], axis=1)
+    np.testing.assert_allclose(J, Jfd, atol=1e-7)
+
+
+def test_lm_step_is_the_damped_least_squares_step(rng):
+    J = rng.normal(size=(6, 7))
+    e = rng.normal(size=6)
+    lam = 0.3
+    ref = -J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), e)
+    np.testing.assert_allclose(lm.step(jnp.asarray(J), jnp.asarray(e), jnp.asarray(lam)), ref,
+                               rtol=1e-10, atol=1e-12)
+
+
+def test_project_picks_the_in_range_representative_then_clamps():
+    lo = jnp.asarray([-3.0, -1.0, -np.inf])
+    hi = jnp.asarray([3.0, 1.0, np.inf])
+    wrap = jnp.asarray([True, True, False])
+    x = jnp.asarray([3.3, 7.0, 12.0])      # 3.3 - 2 pi = -2.98 is in range; 7 - 2 pi = 0.717
+    out = np.asarray(lm.project(x, lo, hi, wrap))
+    np.testing.assert_allclose(out, [3.3 - 2 * np.pi, 7.0 - 2 * np.pi, 12.0], atol=1e-12)
+    x = jnp.asarray([-9.0, 2.5, -5.0])     # -9 + 2 pi = -2.72; 2.5 has no representative in
+    out = np.asarray(lm.project(x, lo, hi, wrap))   # [-1, 1] (2.5 - 2 pi = -3.78): clamped
+    np.testing.assert_allclose(out, [-9.0 + 2 * np.pi, 1.0, -5.0], atol=1e-12)
+
+
+# ---------------------------------------------------------------------- the default solve
+def test_default_solve_reaches_1e6_and_every_success_rechecks(puma):
+    T = _targets(puma, 48, 101)
+    res = jaxik.solve(puma, T)
+    assert res.q.shape == (48, 6) and res.success.shape == (48,)
+    ok = np.asarray(res.success)
+    assert ok.mean() >= 47 / 48
+    assert np.all(_recheck("puma", np.asarray(res.q)[ok], T[ok]))
+    assert np.all(np.asarray(res.pos_err)[ok] <= TOL)
+    assert np.all(np.asarray(res.rot_err)[ok] <= TOL)
+    q = np.asarray(res.q)
+    lim = np.asarray(puma.limited)
+    assert np.all((q[:, lim] >= puma.lower[lim]) & (q[:, lim] <= puma.upper[lim]))
+    assert np.all(np.asarray(res.status)[ok] == Status.SUCCESS)
+    assert np.all(np.asarray(res.trial)[ok] >= 0)
+    assert np.all(np.asarray(res.n_trials) >= 1)
+
+
+def test_solve_and_solve_batch_agree_and_a_new_target_set_compiles_nothing(puma):
+    T = _targets(puma, 20, 102)
+    a = jaxik.solve(puma, T)
+    b = jaxik.solve_batch(puma, T)
+    for name, x, y in zip(a._fields, a, b):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+    before = pool.TRACE_COUNT["pool"]
+    c = jaxik.solve_batch(puma, _targets(puma, 20, 103))
+    d = jaxik.solve_batch(puma, _targets(puma, 17, 104))   # the same padded size (32)
+    assert pool.TRACE_COUNT["pool"] == before
+    assert np.asarray(c.success).mean() > 0.9 and np.asarray(d.success).mean() > 0.9
+
+
+def test_default_solve_works_under_jit_with_invalid_targets_flagged(puma):
+    T = _targets(puma, 6, 105)
+    eager = jaxik.solve(puma, T)
+    jitted = jax.jit(lambda x: jaxik.solve(puma, x))(jnp.asarray(T))
+    np.testing.assert_array_equal(np.asarray(jitted.success), np.asarray(eager.success))
+    np.testing.assert_allclose(np.asarray(jitted.q), np.asarray(eager.q), atol=1e-9)
+    bad = T.copy()
+    bad[1, 0, 3] = np.nan
+    bad[2, :3, :3] *= 1.1                  # not a rotation
+    r = jax.jit(lambda x: jaxik.solve(puma, x))(jnp.asarray(bad))
+    st = np.asarray(r.status)
+    assert st[1] == Status.INVALID_TARGET and st[2] == Status.INVALID_TARGET
+    assert not np.asarray(r.success)[[1, 2]].any()
+    assert np.all(np.isfinite(np.asarray(r.q)))
+    assert np.asarray(r.success)[[0, 3, 4, 5]].mean() >= 0.75
+
+
+def test_unreachable_target_uses_every_trial_and_reports_failure(puma):
+    T = _targets(puma, 2, 106)
+    T[1, :3, 3] = [5.0, 0.0, 0.0]          # 5 m away: out of reach
+    res = jaxik.solve(puma, T, seeds="restart:6")
+    assert not bool(res.success[1])
+    assert int(res.status[1]) == Status.MAX_ITERATIONS
+    assert int(res.n_trials[1]) == 6 and int(res.trial[1]) == -1
+    q = np.asarray(res.q[1])
+    assert np.all(np.isfinite(q))
+    # the best configuration visited: closer to the target than the arm's mid pose
+    mid = np.asarray(jaxik.fk(puma, puma.midrange()))
+    reached = np.asarray(jaxik.fk(puma, q))
+    assert np.linalg.norm(reached[:3, 3] - T[1, :3, 3]) < np.linalg.norm(mid[:3, 3] - T[1, :3, 3])
+
+
+def test_q0_starts_trial_zero_and_thesis_config_stays_single_start(puma):
+    qt = puma.random_q((3,), 107)
+    T = np.asarray(jaxik.fk(puma, qt))
+    res = jaxik.solve(puma, T, q0=qt)
+    assert np.all(np.asarray(res.iterations) == 1) and np.all(np.asarray(res.trial) == 0)
+    thesis = jaxik.solve(puma, T, config="THESIS")
+    assert np.all(np.asarray(thesis.n_trials) == 1)
+    with pytest.raises(ValueError, match="seeds"):
+        jaxik.solve(puma, T, config="THESIS", seeds="restart:4")
+    with pytest.raises(ValueError, match="cascade"):
+        jaxik.solve(puma, T, seeds="restart:4,parallel:2")
+
+
+def test_float32_default_uses_the_float32_tolerances(puma):
+    T = _targets(puma, 16, 108)
+    res = jaxik.solve(puma, T.astype(np.float32))
+    assert res.q.dtype == jnp.float32
+    ok = np.asarray(res.success)
+    assert ok.mean() >= 14 / 16
+    p, r = lm.FLOAT32_TOLERANCES
+    # re-checked exactly (float64 numpy FK) with the rounding of float32 allowed for
+    assert np.all(_recheck("puma", np.asarray(res.q, np.float64)[ok], T[ok], p + 1e-6, r + 2e-6))
