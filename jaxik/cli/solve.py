@@ -60,13 +60,13 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help="strict success: position <= 1e-6 m and rotation <= 1e-6 rad")
     p.add_argument("--restarts", type=_int_at_least(0), default=0,
                    help="random restarts for unsuccessful targets (default config: trials after "
-                        "the first, default 63)")
+                        "the first, default 127)")
     p.add_argument("--seeds", metavar="STRATEGY", default=None,
                    help='multi-start strategy: "serial:K", "kdtree:K", "kdtree:K:parallel", '
                         '"parallel:K", "race:KEY1|KEY2", "stepwise:D", or a cascade "A,B" '
                         '(later stages only for targets still unsolved), e.g. '
                         '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: '
-                        '"restart:64" with the default config, one start with --config)')
+                        '"restart:128" with the default config, one start with --config)')
     p.add_argument("--chunk", type=_int_at_least(1), default=4096,
                    help="lanes per device batch (a positive integer, default 4096)")
     p.add_argument("--float32", action="store_true", help="compute in float32")

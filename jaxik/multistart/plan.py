@@ -43,7 +43,7 @@ __all__ = ["Stage", "Plan", "parse_plan", "parse_strategy", "STRATEGIES", "DEFAU
 STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise", "restart")
 
 #: the default multi-start strategy of :data:`jaxik.DEFAULT_CONFIG` (``seeds=None``)
-DEFAULT_SEEDS = "restart:64"
+DEFAULT_SEEDS = "restart:128"
 
 #: jaxik's recommended settings for pose projection (position and orientation of one
 #: end-effector). The rotation-vector residual ReOrVe(IDTY) (log of the relative rotation)

@@ -147,11 +147,24 @@ def bank_starts(bank, T):
 
 
 # ---------------------------------------------------------------------- the pool
+def _inward(lower, upper, dtype):
+    """The limits in ``dtype``, rounded inwards when that dtype is narrower than theirs (so a
+    float32 configuration within its float32 limits is also within the exact ones)."""
+    if isinstance(lower, jax.core.Tracer) or isinstance(upper, jax.core.Tracer):
+        return jnp.asarray(lower).astype(dtype), jnp.asarray(upper).astype(dtype)
+    lo64, hi64 = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    dt = np.dtype(jnp.dtype(dtype).name)
+    with np.errstate(over="ignore", invalid="ignore"):
+        lo, hi = lo64.astype(dt), hi64.astype(dt)
+        lo = np.where(lo.astype(np.float64) < lo64, np.nextafter(lo, dt.type(np.inf)), lo)
+        hi = np.where(hi.astype(np.float64) > hi64, np.nextafter(hi, dt.type(-np.inf)), hi)
+    return jnp.asarray(lo), jnp.asarray(hi)
+
+
 def _limits(chain: Chain, dtype):
     limited = np.asarray(chain.limited, bool)
     rev = np.array([k == "revolute" for k in chain.active_kinds], bool) & limited
-    lower = jnp.asarray(chain.lower).astype(dtype)
-    upper = jnp.asarray(chain.upper).astype(dtype)
+    lower, upper = _inward(chain.lower, chain.upper, dtype)
     lo = jnp.where(limited, lower, -jnp.inf)
     hi = jnp.where(limited, upper, jnp.inf)
     # nominal range of the random starts: the limits, +-pi for unlimited joints
@@ -203,7 +216,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     rtol2 = jnp.maximum(jnp.asarray(cfg.rot_tol, dtype) - m_r, 0.0) ** 2
     big = jnp.iinfo(jnp.int32).max
     ev = jax.vmap(lambda q, R, p: lm.evaluate(chain, q, R, p, ee))
-    stp = jax.vmap(lm.step)
+    stp = jax.vmap(lm.bounded_step, in_axes=(0, 0, 0, 0, None, None))
     starts = jax.vmap(random_start, in_axes=(0, 0, None, None))
     i32 = jnp.int32
 
@@ -260,7 +273,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         slow = jnp.where(live & ~fresh & ~(acc & (mc < SLOW_RATIO * c["m"])), c["slow"] + 1, 0)
         ended = live & ~success & ((it >= ipt) | (lam >= lmax) | (slow >= SLOW_LIMIT))
         live = live & ~success & ~ended
-        qn = lm.project(q + stp(J, e, lam), lo, hi, wrap_mask)
+        qn = lm.project(q + stp(J, e, lam, q, lo, hi), lo, hi, wrap_mask)
         return dict(c, qc=jnp.where(live[:, None], qn, c["qc"]), q=q, e=e, J=J, m=m, lam=lam,
                     bq=jnp.where(better[:, None], q, c["bq"]), bm=jnp.where(better, mc, c["bm"]),
                     it=it, live=live, slow=slow, succ=c["succ"] | success, ended=c["ended"] | ended)

@@ -30,7 +30,7 @@ from ..rotations.so3 import log_from_quat
 from .config import SolverConfig
 from .linalg import damped_solve, dsum
 
-__all__ = ["unsupported", "evaluate", "step", "project", "LM_METRIC_KEY", "DEFAULT_CONFIG",
+__all__ = ["unsupported", "evaluate", "step", "bounded_step", "project", "LM_METRIC_KEY", "DEFAULT_CONFIG",
            "FLOAT32_TOLERANCES"]
 
 #: the metric key of the residual this module computes
@@ -39,7 +39,7 @@ LM_METRIC_KEY = "DiCaCo+ReOrVe(IDTY)"
 #: jaxik's default solver (``config=None``): Levenberg-Marquardt (DLS with adaptive damping
 #: that rejects residual-increasing steps) on the rotation-vector pose residual, joints clamped
 #: into their limits, success at 1e-6 m and 1e-6 rad of true pose error (geodesic criterion).
-#: ``max_iters`` is the iteration limit of one trial of the default ``"restart:64"`` strategy;
+#: ``max_iters`` is the iteration limit of one trial of the default ``"restart:128"`` strategy;
 #: reaching ``damping_max`` ends a trial as stalled. The thesis's settings are one key away:
 #: ``config="THESIS"`` (or any thesis key).
 DEFAULT_CONFIG = SolverConfig(method="dls", reject_divergent=True, joint_limits="clamp",
@@ -102,6 +102,16 @@ def evaluate(chain: Chain, q, R_target, p_target, ee: int = 0):
 def step(J, e, lam):
     """The damped least-squares correction ``-J^T (J J^T + lam^2 I)^-1 e`` (eq. 3.28)."""
     return -damped_solve(J, e, lam * lam)
+
+
+def bounded_step(J, e, lam, q, lo, hi):
+    """:func:`step` with the joints that sit at a limit and that the residual's gradient
+    ``J^T e`` pushes further out held fixed (their Jacobian columns removed): the active set of
+    the box constraints. Without it a clamped joint keeps absorbing its share of every step, so
+    the free joints never take the whole correction and the iteration stalls at the limit."""
+    g = dsum(J * e[:, None], axis=0)                    # J^T e: descent is -g
+    hold = ((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0))
+    return jnp.where(hold, 0.0, step(jnp.where(hold[None, :], 0.0, J), e, lam))
 
 
 def project(x, lo, hi, wrap_mask):
