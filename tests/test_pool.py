@@ -184,3 +184,26 @@ def test_float32_default_uses_the_float32_tolerances(puma):
     p, r = lm.FLOAT32_TOLERANCES
     # re-checked exactly (float64 numpy FK) with the rounding of float32 allowed for
     assert np.all(_recheck("puma", np.asarray(res.q, np.float64)[ok], T[ok], p + 1e-6, r + 2e-6))
+
+
+def test_one_target_path_equals_the_pool_on_one_lane():
+    """A lone target skips the work list; its answer is the pool's with one lane (here the
+    general loop, run on the same target beside an invalid one)."""
+    chain = jaxik.load_robot("pa10")
+    T = _targets(chain, 6, 109)
+    T[5, :3, 3] += 3.0                     # unreachable: every trial used
+    cfg = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
+    for i in range(6):
+        a = pool.pool_solve(chain, cfg, jnp.asarray(T[i:i + 1]), jnp.ones(1, bool),
+                            jnp.int32(0), jnp.int32(8), lanes=1)
+        both = jnp.asarray(np.stack([T[i], np.full((4, 4), np.nan)]))
+        b = pool.pool_solve(chain, cfg, both, jnp.ones(2, bool), jnp.int32(0), jnp.int32(8),
+                            lanes=1)
+        for name, x, y in zip(a._fields, a, b):
+            x, y = np.asarray(x)[0], np.asarray(y)[0]
+            if name in ("q", "pos_err", "rot_err", "residual_norm"):
+                np.testing.assert_allclose(x, y, atol=1e-9, err_msg=name)
+            else:
+                np.testing.assert_array_equal(x, y, err_msg=name)
+        assert int(b.status[1]) == Status.INVALID_TARGET
+    assert int(a.n_trials[0]) == 8 and not bool(a.success[0])

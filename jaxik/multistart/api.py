@@ -18,8 +18,9 @@ from ..solvers.inputs import check_int, is_concrete, prepare
 from ..solvers.result import IKResult
 from .engine import run_plan
 from .host import HostRunner, empty_result
-from .plan import DEFAULT_SEEDS, Plan, Stage, parse_plan
-from .pool import cached_bank, lanes_for, pool_solve
+from .plan import DEFAULT_SEEDS, Plan, parse_plan
+from .pool import lanes_for, pool_solve
+from .restarts import cached_bank
 from .starts import as_index
 from .traced import TracedRunner
 

@@ -35,13 +35,10 @@ from ..solvers import lm
 from ..solvers.config import SolverConfig
 from ..solvers.linalg import dsum
 from ..solvers.result import IKResult, Status
+from .restarts import BANK_SIZE, bank_starts, limits, make_bank, random_start, target_hash
 
-__all__ = ["pool_solve", "BANK_SIZE", "TRACE_COUNT", "lanes_for"]
+__all__ = ["pool_solve", "TRACE_COUNT", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
 
-#: configurations in the seed bank of trial 0
-BANK_SIZE = 1024
-#: weight of the rotation-matrix features against positions (m) in the bank distance
-ROT_WEIGHT = 0.3
 #: most lanes of one pool
 MAX_LANES = 1024
 TRACE_COUNT = {"pool": 0}
@@ -62,117 +59,6 @@ def lanes_for(n: int) -> int:
     return p
 
 
-# ---------------------------------------------------------------------- random numbers
-def _mix(x):
-    x = x ^ (x >> 16)
-    x = x * jnp.uint32(0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = x * jnp.uint32(0x846CA68B)
-    return x ^ (x >> 16)
-
-
-def target_hash(T, seed):
-    """A 32-bit hash of one target pose's bits and ``seed``."""
-    bits = jax.lax.bitcast_convert_type(T.reshape(-1).astype(jnp.float32), jnp.uint32)
-    h = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x9E3779B9))
-    for k in range(bits.shape[0]):
-        h = _mix(h ^ bits[k])
-    return h
-
-
-def random_start(h, trial, lo, hi):
-    """A configuration uniform in ``[lo, hi]`` from hash ``h`` and trial number."""
-    n = lo.shape[0]
-    j = jnp.arange(n, dtype=jnp.uint32)
-    g = _mix(h ^ (trial.astype(jnp.uint32) * jnp.uint32(0x85EBCA6B)))
-    u = (_mix(g ^ (j * jnp.uint32(0xC2B2AE35) + jnp.uint32(1))) >> 8).astype(lo.dtype)
-    return lo + (u * (1.0 / 16777216.0)) * (hi - lo)
-
-
-def _features(T):
-    return jnp.concatenate([T[..., :3, 3], ROT_WEIGHT * T[..., :3, :3].reshape(
-        T.shape[:-2] + (9,))], axis=-1)
-
-
-def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
-    """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
-    ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
-    _, _, slo, shi, _, _ = _limits(chain, dtype)
-    hb = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
-    idx = jnp.arange(bank_size, dtype=jnp.int32)
-    qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
-    Fb = _features(jax.vmap(lambda q: ee_pose_lane(chain, q, ee))(qb))
-    return qb, Fb, jnp.sum(Fb * Fb, axis=1)
-
-
-_make_bank_jit = jax.jit(make_bank, static_argnums=(2, 3, 4))
-_BANKS: dict = {}
-
-
-def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
-    """:func:`make_bank` computed once per (chain object, seed, dtype, ee) and kept (a few
-    hundred kB); None when the chain or seed is traced (the pool then builds it in-trace)."""
-    if isinstance(seed, jax.core.Tracer) or any(
-            isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(chain)):
-        return None
-    key = (id(chain), int(seed), jnp.dtype(dtype).name, ee, bank_size)
-    hit = _BANKS.get(key)
-    if hit is not None and hit[0] is chain:
-        return hit[1]
-    bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
-    if len(_BANKS) > 64:
-        _BANKS.clear()
-    _BANKS[key] = (chain, bank)
-    return bank
-
-
-def bank_starts(bank, T):
-    """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof)."""
-    qb, Fb, nb = bank
-
-    def nearest(Tc):
-        F = _features(Tc)
-        d = nb[None, :] - 2.0 * F @ Fb.T
-        return jnp.argmin(d, axis=1)
-
-    N = T.shape[0]
-    blk = 512
-    if N <= blk:
-        k = nearest(T)
-    else:
-        pad = (-N) % blk
-        Tp = jnp.concatenate([T, jnp.broadcast_to(T[:1], (pad,) + T.shape[1:])]) if pad else T
-        k = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:])).reshape(-1)[:N]
-    return qb[k]
-
-
-# ---------------------------------------------------------------------- the pool
-def _inward(lower, upper, dtype):
-    """The limits in ``dtype``, rounded inwards when that dtype is narrower than theirs (so a
-    float32 configuration within its float32 limits is also within the exact ones)."""
-    if isinstance(lower, jax.core.Tracer) or isinstance(upper, jax.core.Tracer):
-        return jnp.asarray(lower).astype(dtype), jnp.asarray(upper).astype(dtype)
-    lo64, hi64 = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
-    dt = np.dtype(jnp.dtype(dtype).name)
-    with np.errstate(over="ignore", invalid="ignore"):
-        lo, hi = lo64.astype(dt), hi64.astype(dt)
-        lo = np.where(lo.astype(np.float64) < lo64, np.nextafter(lo, dt.type(np.inf)), lo)
-        hi = np.where(hi.astype(np.float64) > hi64, np.nextafter(hi, dt.type(-np.inf)), hi)
-    return jnp.asarray(lo), jnp.asarray(hi)
-
-
-def _limits(chain: Chain, dtype):
-    limited = np.asarray(chain.limited, bool)
-    rev = np.array([k == "revolute" for k in chain.active_kinds], bool) & limited
-    lower, upper = _inward(chain.lower, chain.upper, dtype)
-    lo = jnp.where(limited, lower, -jnp.inf)
-    hi = jnp.where(limited, upper, jnp.inf)
-    # nominal range of the random starts: the limits, +-pi for unlimited joints
-    slo = jnp.where(limited & jnp.isfinite(lower), lower, -np.pi)
-    shi = jnp.where(limited & jnp.isfinite(upper), upper, np.pi)
-    return lo, hi, slo, shi, jnp.asarray(rev), jnp.asarray(limited)
-
-
 @partial(jax.jit, static_argnames=("lanes", "bank_size", "stats"))
 def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=None, bank=None,
                *, lanes: int, bank_size: int = BANK_SIZE, stats: bool = False):
@@ -191,7 +77,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     n = chain.dof
     P = lanes
     ee = cfg.ee
-    lo, hi, slo, shi, wrap_mask, _ = _limits(chain, dtype)
+    lo, hi, slo, shi, wrap_mask, _ = limits(chain, dtype)
     valid = valid & jnp.all(jnp.isfinite(T.reshape(N, -1)), axis=1)
     Ts = jnp.where(valid[:, None, None], T, jnp.eye(4, dtype=dtype))
     hashes = jax.vmap(target_hash, in_axes=(0, None))(Ts, seed)
@@ -278,6 +164,10 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
                     bq=jnp.where(better[:, None], q, c["bq"]), bm=jnp.where(better, mc, c["bm"]),
                     it=it, live=live, slow=slow, succ=c["succ"] | success, ended=c["ended"] | ended)
 
+    if P == 1 and N == 1:
+        return _one_target(s0, iterate, valid, first, hashes, Ts, K, slo, shi, lo, hi,
+                           wrap_mask, chain, cfg, stats)
+
     def body(s):
         it0 = s["it"]
         s = jax.lax.fori_loop(0, ROUND_ITERS, iterate, s)
@@ -348,6 +238,52 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
                     s["out_n"][:N], lo, hi)
     if stats:
         return res, dict(steps=s["steps"], lane_iters=jnp.sum(s["out_it"][:N]))
+    return res
+
+
+def _one_target(s0, iterate, valid, first, hashes, Ts, K, slo, shi, lo, hi, wrap_mask, chain,
+                cfg, stats):
+    """The pool for one target on one lane, without the work list: its trials one after the
+    other (the same iterations, starts and trial order as :func:`pool_solve` with one lane,
+    and none of its bookkeeping, which for a single pose costs more than the iterations)."""
+    i32 = jnp.int32
+    c0 = dict(s0, tid=jnp.zeros((1,), i32), qc=first, bq=first, live=valid,
+              Rt=Ts[:, :3, :3], pt=Ts[:, :3, 3])
+    extra = dict(done=~valid[0], best_q=first[0], best_m=jnp.full((), jnp.inf, first.dtype),
+                 tot=jnp.zeros((), i32), n=jnp.where(valid[0], 1, 0).astype(i32),
+                 win=jnp.full((), -1, i32), steps=jnp.zeros((), i32))
+
+    def cond(st):
+        return ~st[1]["done"]
+
+    def body(st):
+        c, x = st
+        it0 = c["it"][0]
+        c = jax.lax.fori_loop(0, ROUND_ITERS, iterate, c)
+        spent = c["it"][0] - it0
+        ok, ended = c["succ"][0], c["ended"][0]
+        better = ended & (c["bm"][0] < x["best_m"])
+        best_q = jnp.where(ok, c["q"][0], jnp.where(better, c["bq"][0], x["best_q"]))
+        best_m = jnp.where(better, c["bm"][0], x["best_m"])
+        trial = c["trial"][0]
+        again = ended & (trial + 1 < K)
+        nt = trial + 1
+        qn = lm.project(random_start(hashes[0], nt, slo, shi), lo, hi, wrap_mask)
+        c = dict(c, trial=jnp.where(again, nt, c["trial"]).astype(i32),
+                 it=jnp.where(again, 0, c["it"]), qc=jnp.where(again, qn[None], c["qc"]),
+                 bq=jnp.where(again, qn[None], c["bq"]),
+                 bm=jnp.where(again, jnp.inf, c["bm"]), live=c["live"] | again,
+                 ended=c["ended"] & ~again)
+        x = dict(done=ok | (ended & ~again), best_q=best_q, best_m=best_m,
+                 tot=x["tot"] + spent, n=x["n"] + again.astype(i32),
+                 win=jnp.where(ok, trial, x["win"]), steps=x["steps"] + 1)
+        return c, x
+
+    c, x = jax.lax.while_loop(cond, body, (c0, extra))
+    res = _finalize(chain, cfg, Ts, valid, x["best_q"][None], x["tot"][None], x["win"][None],
+                    x["n"][None], lo, hi)
+    if stats:
+        return res, dict(steps=x["steps"], lane_iters=x["tot"])
     return res
 
 

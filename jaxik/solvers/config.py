@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 
 from .. import metrics as _metrics
 from . import tokens as _tokens

@@ -1,0 +1,139 @@
+"""Starting configurations and limits of the restart pool (:mod:`jaxik.multistart.pool`).
+
+Random starts come from an integer hash of (``seed``, the target pose's bits, the trial
+number), so a trial's start depends on its target alone, whatever batch the target is in. Trial
+0 starts from the nearest (by pose features) of a small bank of random configurations; the bank
+is built once per chain object, seed and dtype (:func:`cached_bank`), or inside the trace when
+the chain or seed is traced.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..kinematics import ee_pose_lane
+
+__all__ = ["BANK_SIZE", "ROT_WEIGHT", "target_hash", "random_start", "make_bank", "cached_bank",
+           "bank_starts", "limits"]
+
+#: configurations in the seed bank of trial 0
+BANK_SIZE = 1024
+#: weight of the rotation-matrix features against positions (m) in the bank distance
+ROT_WEIGHT = 0.3
+
+
+# ---------------------------------------------------------------------- random numbers
+def _mix(x):
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
+
+
+def target_hash(T, seed):
+    """A 32-bit hash of one target pose's bits and ``seed``."""
+    bits = jax.lax.bitcast_convert_type(T.reshape(-1).astype(jnp.float32), jnp.uint32)
+    h = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x9E3779B9))
+    for k in range(bits.shape[0]):
+        h = _mix(h ^ bits[k])
+    return h
+
+
+def random_start(h, trial, lo, hi):
+    """A configuration uniform in ``[lo, hi]`` from hash ``h`` and trial number."""
+    n = lo.shape[0]
+    j = jnp.arange(n, dtype=jnp.uint32)
+    g = _mix(h ^ (trial.astype(jnp.uint32) * jnp.uint32(0x85EBCA6B)))
+    u = (_mix(g ^ (j * jnp.uint32(0xC2B2AE35) + jnp.uint32(1))) >> 8).astype(lo.dtype)
+    return lo + (u * (1.0 / 16777216.0)) * (hi - lo)
+
+
+def _features(T):
+    return jnp.concatenate([T[..., :3, 3], ROT_WEIGHT * T[..., :3, :3].reshape(
+        T.shape[:-2] + (9,))], axis=-1)
+
+
+def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
+    """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
+    ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
+    _, _, slo, shi, _, _ = limits(chain, dtype)
+    hb = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
+    idx = jnp.arange(bank_size, dtype=jnp.int32)
+    qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
+    Fb = _features(jax.vmap(lambda q: ee_pose_lane(chain, q, ee))(qb))
+    return qb, Fb, jnp.sum(Fb * Fb, axis=1)
+
+
+_make_bank_jit = jax.jit(make_bank, static_argnums=(2, 3, 4))
+_BANKS: dict = {}
+
+
+def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
+    """:func:`make_bank` computed once per (chain object, seed, dtype, ee) and kept (a few
+    hundred kB); None when the chain or seed is traced (the pool then builds it in-trace)."""
+    if isinstance(seed, jax.core.Tracer) or any(
+            isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(chain)):
+        return None
+    key = (id(chain), int(seed), jnp.dtype(dtype).name, ee, bank_size)
+    hit = _BANKS.get(key)
+    if hit is not None and hit[0] is chain:
+        return hit[1]
+    bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
+    if len(_BANKS) > 64:
+        _BANKS.clear()
+    _BANKS[key] = (chain, bank)
+    return bank
+
+
+def bank_starts(bank, T):
+    """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof)."""
+    qb, Fb, nb = bank
+
+    def nearest(Tc):
+        F = _features(Tc)
+        d = nb[None, :] - 2.0 * F @ Fb.T
+        return jnp.argmin(d, axis=1)
+
+    N = T.shape[0]
+    blk = 512
+    if N <= blk:
+        k = nearest(T)
+    else:
+        pad = (-N) % blk
+        Tp = jnp.concatenate([T, jnp.broadcast_to(T[:1], (pad,) + T.shape[1:])]) if pad else T
+        k = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:])).reshape(-1)[:N]
+    return qb[k]
+
+
+# ---------------------------------------------------------------------- limits
+def _inward(lower, upper, dtype):
+    """The limits in ``dtype``, rounded inwards when that dtype is narrower than theirs (so a
+    float32 configuration within its float32 limits is also within the exact ones)."""
+    if isinstance(lower, jax.core.Tracer) or isinstance(upper, jax.core.Tracer):
+        return jnp.asarray(lower).astype(dtype), jnp.asarray(upper).astype(dtype)
+    lo64, hi64 = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    dt = np.dtype(jnp.dtype(dtype).name)
+    with np.errstate(over="ignore", invalid="ignore"):
+        lo, hi = lo64.astype(dt), hi64.astype(dt)
+        lo = np.where(lo.astype(np.float64) < lo64, np.nextafter(lo, dt.type(np.inf)), lo)
+        hi = np.where(hi.astype(np.float64) > hi64, np.nextafter(hi, dt.type(-np.inf)), hi)
+    return jnp.asarray(lo), jnp.asarray(hi)
+
+
+def limits(chain: Chain, dtype):
+    """``(lo, hi, start_lo, start_hi, wrap_mask, limited)``: the enforced bounds (infinite for
+    unlimited joints), the range of random starts (+-pi for unlimited ones), the limited
+    revolute joints and the limited joints."""
+    limited = np.asarray(chain.limited, bool)
+    rev = np.array([k == "revolute" for k in chain.active_kinds], bool) & limited
+    lower, upper = _inward(chain.lower, chain.upper, dtype)
+    lo = jnp.where(limited, lower, -jnp.inf)
+    hi = jnp.where(limited, upper, jnp.inf)
+    # nominal range of the random starts: the limits, +-pi for unlimited joints
+    slo = jnp.where(limited & jnp.isfinite(lower), lower, -np.pi)
+    shi = jnp.where(limited & jnp.isfinite(upper), upper, np.pi)
+    return lo, hi, slo, shi, jnp.asarray(rev), jnp.asarray(limited)
