@@ -207,3 +207,15 @@ def test_one_target_path_equals_the_pool_on_one_lane():
                 np.testing.assert_array_equal(x, y, err_msg=name)
         assert int(b.status[1]) == Status.INVALID_TARGET
     assert int(a.n_trials[0]) == 8 and not bool(a.success[0])
+
+
+def test_first_use_under_jit_caches_nothing_traced():
+    """The seed bank, the device copy of the chain and the config cast made while tracing a
+    caller's jit are concrete: a later eager call reuses them without leaked tracers."""
+    chain = jaxik.load_robot("ur5").with_tool(np.eye(4))    # a fresh chain object
+    T = _targets(chain, 4, 110)
+    jitted = jax.jit(lambda x: jaxik.solve(chain, x, max_iters=24))(jnp.asarray(T))
+    eager = jaxik.solve(chain, T, max_iters=24)
+    np.testing.assert_array_equal(np.asarray(jitted.success), np.asarray(eager.success))
+    np.testing.assert_allclose(np.asarray(jitted.q), np.asarray(eager.q), atol=1e-9)
+    assert np.asarray(eager.success).mean() >= 0.75

@@ -125,7 +125,8 @@ def _on_device(chain: Chain) -> Chain:
     hit = _DEVICE_CHAINS.get(id(chain))
     if hit is not None and hit[0] is chain:
         return hit[1]
-    dev = jax.device_put(chain)
+    with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
+        dev = jax.device_put(chain)
     if len(_DEVICE_CHAINS) > 64:
         _DEVICE_CHAINS.clear()
     _DEVICE_CHAINS[id(chain)] = (chain, dev)

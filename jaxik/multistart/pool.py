@@ -170,7 +170,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
 
     def body(s):
         it0 = s["it"]
-        s = jax.lax.fori_loop(0, ROUND_ITERS, iterate, s)
+        s = dict(s, **_iterations(iterate, s))
         tid = s["tid"]
         g = jnp.where(tid >= 0, tid, N)
         active = (tid >= 0) & ~s["closed"][g]
@@ -241,6 +241,17 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     return res
 
 
+#: the per-lane arrays one iteration reads and writes
+LANE_KEYS = ("qc", "q", "e", "J", "m", "lam", "bq", "bm", "it", "live", "slow", "succ", "ended",
+             "Rt", "pt")
+
+
+def _iterations(iterate, s):
+    """:data:`ROUND_ITERS` iterations of the lanes; only the lane arrays are carried."""
+    lanes = {k: s[k] for k in LANE_KEYS}
+    return jax.lax.fori_loop(0, ROUND_ITERS, iterate, lanes)
+
+
 def _one_target(s0, iterate, valid, first, hashes, Ts, K, slo, shi, lo, hi, wrap_mask, chain,
                 cfg, stats):
     """The pool for one target on one lane, without the work list: its trials one after the
@@ -259,7 +270,7 @@ def _one_target(s0, iterate, valid, first, hashes, Ts, K, slo, shi, lo, hi, wrap
     def body(st):
         c, x = st
         it0 = c["it"][0]
-        c = jax.lax.fori_loop(0, ROUND_ITERS, iterate, c)
+        c = dict(c, **_iterations(iterate, c))
         spent = c["it"][0] - it0
         ok, ended = c["succ"][0], c["ended"][0]
         better = ended & (c["bm"][0] < x["best_m"])

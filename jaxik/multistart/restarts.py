@@ -82,7 +82,8 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     hit = _BANKS.get(key)
     if hit is not None and hit[0] is chain:
         return hit[1]
-    bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
+    with jax.ensure_compile_time_eval():  # built now, even inside a caller's trace
+        bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
     if len(_BANKS) > 64:
         _BANKS.clear()
     _BANKS[key] = (chain, bank)

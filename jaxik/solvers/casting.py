@@ -64,7 +64,8 @@ def cast_config(cfg, dtype):
     finally:
         _validation.CASTING[0] = False
     if key is not None and _concrete(out):
-        out = jax.device_put(out)
+        with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
+            out = jax.device_put(out)
         if len(_MEMO) > 256:
             _MEMO.clear()
         _MEMO[key] = out
