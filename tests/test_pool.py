@@ -145,6 +145,13 @@ def test_default_solve_works_under_jit_with_invalid_targets_flagged(puma):
     assert not np.asarray(r.success)[[1, 2]].any()
     assert np.all(np.isfinite(np.asarray(r.q)))
     assert np.asarray(r.success)[[0, 3, 4, 5]].mean() >= 0.75
+    # vmap over groups of targets: each group is its own pool, as if solved alone
+    groups = jnp.asarray(T.reshape(2, 3, 4, 4))
+    v = jax.vmap(lambda x: jaxik.solve(puma, x))(groups)
+    for g in range(2):
+        alone = jaxik.solve(puma, T.reshape(2, 3, 4, 4)[g])
+        np.testing.assert_array_equal(np.asarray(v.success[g]), np.asarray(alone.success))
+        np.testing.assert_allclose(np.asarray(v.q[g]), np.asarray(alone.q), atol=1e-9)
 
 
 def test_unreachable_target_uses_every_trial_and_reports_failure(puma):
