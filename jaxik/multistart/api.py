@@ -262,6 +262,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     for a in range(0, N, step):
         b = min(a + step, N)
         if runner is None:
+            report(running=b - a, force=True)   # the chunk's lanes are one compiled call
             r = _pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
         else:
             r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
