@@ -226,3 +226,28 @@ def test_first_use_under_jit_caches_nothing_traced():
     np.testing.assert_array_equal(np.asarray(jitted.success), np.asarray(eager.success))
     np.testing.assert_allclose(np.asarray(jitted.q), np.asarray(eager.q), atol=1e-9)
     assert np.asarray(eager.success).mean() >= 0.75
+
+
+def test_pieces_cover_the_batch_evenly():
+    from jaxik.multistart.api import pieces
+    for n, chunk, workers in [(1, 8192, 2), (300, 8192, 2), (600, 8192, 2), (10000, 8192, 2),
+                              (100000, 8192, 2), (5000, 1000, 3), (7, 2, 4)]:
+        p = pieces(n, chunk, workers, min_piece=256 if n > 10 else 1)
+        assert p[0][0] == 0 and p[-1][1] == n
+        assert all(a < b for a, b in p) and all(p[i][1] == p[i + 1][0] for i in range(len(p) - 1))
+        sizes = [b - a for a, b in p]
+        assert max(sizes) <= chunk and max(sizes) - min(sizes) <= 1
+    assert len(pieces(10000, 8192, 2)) == 2 and len(pieces(300, 8192, 2)) == 1
+    assert len(pieces(100000, 8192, 2)) % 2 == 0
+
+
+def test_solve_batch_on_two_workers_is_solve_on_each_piece(puma):
+    T = _targets(puma, 520, 111)
+    b = jaxik.solve_batch(puma, T, workers=2)       # two pieces of 260 on two threads
+    for lo, hi in [(0, 260), (260, 520)]:
+        a = jaxik.solve(puma, T[lo:hi])
+        for name, x, y in zip(a._fields, a, b):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y)[lo:hi], err_msg=name)
+    assert np.asarray(b.success).mean() >= 0.99
+    with pytest.raises(ValueError, match="workers"):
+        jaxik.solve_batch(puma, T[:4], workers=0)

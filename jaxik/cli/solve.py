@@ -67,8 +67,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                         '(later stages only for targets still unsolved), e.g. '
                         '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: '
                         '"restart:128" with the default config, one start with --config)')
-    p.add_argument("--chunk", type=_int_at_least(1), default=4096,
-                   help="lanes per device batch (a positive integer, default 4096)")
+    p.add_argument("--chunk", type=_int_at_least(1), default=None,
+                   help="targets per compiled call (a positive integer; default 8192 with the "
+                        "default config, 4096 otherwise)")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--no-warm", action="store_true",

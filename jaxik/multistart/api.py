@@ -3,8 +3,10 @@ chunks) and :func:`multistart_solve`; all return the one :class:`~jaxik.IKResult
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -24,7 +26,8 @@ from .restarts import cached_bank
 from .starts import as_index
 from .traced import TracedRunner
 
-__all__ = ["solve", "solve_batch", "multistart_solve", "TRACE_COUNT"]
+__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "TRACE_COUNT", "MIN_PIECE",
+           "POOL_CHUNK", "ENGINE_CHUNK"]
 
 #: incremented each time :func:`solve`'s core is traced (tests assert no recompiles)
 TRACE_COUNT = {"solve": 0}
@@ -209,22 +212,59 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     return _shape(res, lead)
 
 
+#: the default solver splits a batch across workers only into pieces of at least this size
+MIN_PIECE = 256
+#: default ``chunk_size`` of :func:`solve_batch`: the default solver's pieces (measured best of
+#: 2048 / 4096 / 8192 on PA10) and the generic engine's chunks
+POOL_CHUNK = 8192
+ENGINE_CHUNK = 4096
+
+
+def pieces(n: int, chunk_size: int, workers: int, min_piece: int = MIN_PIECE) -> list:
+    """``(start, stop)`` of the pieces a batch of ``n`` targets is solved in: at most
+    ``chunk_size`` each, at least one per worker when each keeps ``min_piece`` targets, a
+    multiple of ``workers`` pieces when there are more, and sizes as even as possible."""
+    k = max(-(-n // chunk_size), min(workers, max(1, n // min_piece)))
+    if k > workers:  # a whole number of rounds of the workers
+        k = min(-(-k // workers) * workers, max(1, n // min_piece))
+    base, extra = divmod(n, k)
+    out, a = [], 0
+    for i in range(k):
+        b = a + base + (1 if i < extra else 0)
+        out.append((a, b))
+        a = b
+    return out
+
+
 def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | None = None,
                 bank=None, seed: int = 0, round_iters: int = 5,
-                iters_per_trial: int | None = None, chunk_size: int = 4096, progress=False,
-                **overrides) -> IKResult:
-    """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments and the same
-    answer as :func:`solve` (see there), computed faster on CPU for large batches because only
-    the lanes of unsolved targets are scheduled and finished lanes are compacted away.
+                iters_per_trial: int | None = None, chunk_size: int | None = None,
+                progress=False, workers: int | None = None, **overrides) -> IKResult:
+    """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments as
+    :func:`solve` (see there).
 
-    The targets are solved in chunks of ``chunk_size`` targets (memory stays bounded);
+    The targets are solved in pieces of at most ``chunk_size`` targets (memory stays bounded;
+    default :data:`POOL_CHUNK` for the default solver, :data:`ENGINE_CHUNK` otherwise).
+    With the default solver the pieces run on ``workers`` threads at once (default: one per
+    CPU core; one compiled call runs on about one core), and a batch of up to ``chunk_size``
+    is split into one piece per worker when each keeps :data:`MIN_PIECE` targets
+    (:func:`pieces`); every piece is the answer :func:`solve` gives for it, so with
+    ``workers=1`` and at most ``chunk_size`` targets the answer is :func:`solve`'s. With a
+    generic-engine strategy (any other config or ``seeds``) only the lanes of unsolved targets
+    are scheduled and finished lanes are compacted away, and the answer is :func:`solve`'s
+    (identical discrete fields, ``q`` up to last-bit rounding).
+
     ``progress``: True prints a status line on stderr, a callable receives a dict
-    (``done``, ``total``, ``solved``, ``elapsed``, ``running`` lanes) after each chunk and
+    (``done``, ``total``, ``solved``, ``elapsed``, ``running`` lanes) after each piece and
     at most twice a second in between. Must be called outside ``jit``.
     """
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) \
-            or int(chunk_size) < 1:
+    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(
+            chunk_size, (int, np.integer)) or int(chunk_size) < 1):
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
     plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
@@ -255,22 +295,37 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
             print(f"\rsolve_batch: {info['done']}/{N} done, {info['solved']} solved, "
                   f"{rate:,.0f} targets/s, {running} lanes running   ", end="", file=sys.stderr)
 
-    runner = None if plan.is_restart else \
-        HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
     parts = []
-    step = int(chunk_size)
-    for a in range(0, N, step):
-        b = min(a + step, N)
-        if runner is None:
-            report(running=b - a, force=True)   # the chunk's lanes are one compiled call
+    step = int(chunk_size or (POOL_CHUNK if plan.is_restart else ENGINE_CHUNK))
+    if plan.is_restart:
+        if q is None:  # built once here, not by the worker threads at the same time
+            cached_bank(chain, seed, T.dtype, cfg.ee)
+        _on_device(chain)
+
+        def piece(ab):
+            a, b = ab
             r = _pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
-        else:
+            return jax.tree_util.tree_map(np.asarray, r)   # waits for the result
+
+        bounds = pieces(N, step, int(workers))
+        report(running=min(N, step * int(workers)), force=True)
+        with ThreadPoolExecutor(max_workers=min(int(workers), len(bounds))) as pool:
+            futures = [pool.submit(piece, ab) for ab in bounds]
+            for (a, b), fut in zip(bounds, futures):
+                parts.append(fut.result())
+                state["done"] += b - a
+                state["solved"] += int(np.sum(parts[-1].success))
+                report(force=True)
+    else:
+        runner = HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
+        for a in range(0, N, step):
+            b = min(a + step, N)
             r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
                          iters_per_trial=ipt)
-        parts.append(jax.tree_util.tree_map(np.asarray, r))
-        state["done"] = b
-        state["solved"] += int(np.sum(parts[-1].success))
-        report(force=True)
+            parts.append(jax.tree_util.tree_map(np.asarray, r))
+            state["done"] = b
+            state["solved"] += int(np.sum(parts[-1].success))
+            report(force=True)
     if progress is True:
         print(file=sys.stderr)
     out = jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)), *parts)

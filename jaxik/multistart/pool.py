@@ -40,7 +40,7 @@ from .restarts import BANK_SIZE, bank_starts, limits, make_bank, random_start, t
 __all__ = ["pool_solve", "TRACE_COUNT", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
 
 #: most lanes of one pool
-MAX_LANES = 1024
+MAX_LANES = 256
 TRACE_COUNT = {"pool": 0}
 #: LM iterations between two refills of the lanes
 ROUND_ITERS = 3
