@@ -251,3 +251,15 @@ def test_solve_batch_on_two_workers_is_solve_on_each_piece(puma):
     assert np.asarray(b.success).mean() >= 0.99
     with pytest.raises(ValueError, match="workers"):
         jaxik.solve_batch(puma, T[:4], workers=0)
+
+
+def test_float32_answers_are_within_the_exact_limits():
+    chain = jaxik.load_robot("pr2_right_arm")
+    T = _targets(chain, 64, 112)
+    res = jaxik.solve(chain, T.astype(np.float32))
+    q = np.asarray(res.q, np.float64)
+    lim = np.asarray(chain.limited)
+    ok = np.asarray(res.success)
+    assert ok.mean() > 0.9
+    inside = (q[:, lim] >= chain.lower[lim]) & (q[:, lim] <= chain.upper[lim])
+    assert inside[ok].all()

@@ -114,15 +114,12 @@ def bank_starts(bank, T):
 def _inward(lower, upper, dtype):
     """The limits in ``dtype``, rounded inwards when that dtype is narrower than theirs (so a
     float32 configuration within its float32 limits is also within the exact ones)."""
-    if isinstance(lower, jax.core.Tracer) or isinstance(upper, jax.core.Tracer):
-        return jnp.asarray(lower).astype(dtype), jnp.asarray(upper).astype(dtype)
-    lo64, hi64 = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
-    dt = np.dtype(jnp.dtype(dtype).name)
-    with np.errstate(over="ignore", invalid="ignore"):
-        lo, hi = lo64.astype(dt), hi64.astype(dt)
-        lo = np.where(lo.astype(np.float64) < lo64, np.nextafter(lo, dt.type(np.inf)), lo)
-        hi = np.where(hi.astype(np.float64) > hi64, np.nextafter(hi, dt.type(-np.inf)), hi)
-    return jnp.asarray(lo), jnp.asarray(hi)
+    lower, upper = jnp.asarray(lower), jnp.asarray(upper)
+    lo, hi = lower.astype(dtype), upper.astype(dtype)
+    if jnp.dtype(lower.dtype).itemsize > jnp.dtype(dtype).itemsize:
+        lo = jnp.where(lo.astype(lower.dtype) < lower, jnp.nextafter(lo, jnp.inf), lo)
+        hi = jnp.where(hi.astype(upper.dtype) > upper, jnp.nextafter(hi, -jnp.inf), hi)
+    return lo, hi
 
 
 def limits(chain: Chain, dtype):
