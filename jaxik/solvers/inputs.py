@@ -79,8 +79,8 @@ def sanitize_targets(T):
     rotation and an exact last row; invalid ones (non-finite, |R^T R - I| or the last row off
     by more than :data:`ORTHONORMAL_TOL`, or a reflection) become all-NaN, which the solver
     reports as ``Status.INVALID_TARGET``. Pure jax, usable under ``jit``; concrete targets are
-    cleaned with numpy on the host (the same element-wise operations, without the dispatch
-    cost of one small device computation per operation)."""
+    cleaned with numpy on the host and come back as numpy arrays (the same element-wise
+    operations, without the dispatch cost of one small device computation per operation)."""
     xp = np if is_concrete(T) else jnp
     if xp is np:
         T = np.asarray(T)
@@ -93,8 +93,6 @@ def sanitize_targets(T):
     last = xp.broadcast_to(xp.asarray([0, 0, 0, 1], T.dtype), T.shape[:-2] + (1, 4))
     clean = xp.concatenate([top, last], axis=-2)
     clean = xp.where(valid[..., None, None], clean, xp.nan).astype(T.dtype)
-    if xp is np:
-        return jnp.asarray(clean), jnp.asarray(valid)
     return clean, valid
 
 
@@ -112,17 +110,25 @@ def _real_array(x, name):
     elif not (jnp.issubdtype(x.dtype, jnp.floating) or jnp.issubdtype(x.dtype, jnp.integer)
               or x.dtype == jnp.bool_):
         raise ValueError(f"{name} must hold real numbers, got dtype {x.dtype}")
-    x = jnp.asarray(x)
-    if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.result_type(float))
-    return x
+    if isinstance(x, jax.core.Tracer):
+        x = jnp.asarray(x)
+        if not jnp.issubdtype(x.dtype, jnp.floating):
+            x = x.astype(jnp.result_type(float))
+        return x
+    # concrete: a host array of the dtype jax would use (float64 only with x64 enabled); the
+    # jitted solver takes it as it is, without a separate device copy per argument
+    a = np.asarray(x)
+    if not np.issubdtype(a.dtype, np.floating):
+        a = a.astype(np.dtype(jnp.result_type(float)))
+    return a.astype(jax.dtypes.canonicalize_dtype(a.dtype), copy=False)
 
 
 def check_targets(T_target, name: str = "T_target"):
     """Validate target poses: shape (..., 4, 4) and a floating dtype; when the values are
     concrete also finite with an orthonormal right-handed rotation (within
     :data:`ORTHONORMAL_TOL`) and last row (0, 0, 0, 1), raising a ValueError naming the
-    first bad target. Returns the targets as a jax array (not yet re-orthonormalised)."""
+    first bad target. Returns the targets as an array (numpy when concrete; not yet
+    re-orthonormalised)."""
     T = _real_array(T_target, name)
     if T.ndim < 2 or T.shape[-2:] != (4, 4):
         raise ValueError(f"{name} must have shape (..., 4, 4), got shape {tuple(T.shape)}")
@@ -191,13 +197,14 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
     dtype = T.dtype
     lead = T.shape[:-2]
     if q0 is None:
-        q0 = jnp.asarray(default_q0(chain), dtype)
+        q0 = default_q0(chain)
     q0 = _real_array(q0, "q0").astype(dtype)
+    xp = np if isinstance(q0, np.ndarray) else jnp
     if q0.ndim == 0 or q0.shape[-1] != chain.dof:
         raise ValueError(f"q0 must have shape (dof,) or (..., dof) with dof={chain.dof} for "
                          f"chain {chain.name!r}, got shape {tuple(q0.shape)}")
     try:
-        q0 = jnp.broadcast_to(q0, lead + (chain.dof,))
+        q0 = xp.broadcast_to(q0, lead + (chain.dof,))
     except ValueError:
         raise ValueError(f"q0 of shape {tuple(q0.shape)} does not broadcast to the targets' "
                          f"leading shape {lead} + ({chain.dof},)") from None
