@@ -16,5 +16,6 @@ from .plan import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, STRATEG
 from .starts import default_seed_index, midpose, random_starts
 
 __all__ = ["solve", "solve_batch", "multistart_solve", "Plan", "Stage", "parse_plan",
-           "parse_strategy", "STRATEGIES", "DEFAULT_SEEDS", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS",
+           "parse_strategy", "STRATEGIES", "DEFAULT_SEEDS", "RECOMMENDED_CONFIG",
+           "RECOMMENDED_SEEDS",
            "default_seed_index", "midpose", "random_starts"]

@@ -1,18 +1,25 @@
 """The restart pool: jaxik's default multi-start, one compiled loop over a fixed set of lanes.
 
 ``seeds="restart:K"``: every target gets up to ``K`` trials. Trial 0 starts from the nearest
-configuration of a small seed bank (:data:`BANK_SIZE` random configurations, nearest by pose
-features, computed in the same program); trials ``1 .. K-1`` start from random in-limit
+configuration of a small seed bank (:data:`jaxik.multistart.restarts.BANK_SIZE` random
+configurations, nearest by pose features); trials ``1 .. K-1`` start from random in-limit
 configurations drawn from a hash of (``seed``, the target's pose, the trial number), so a
-trial's path depends on its target alone. A trial ends on success, after ``max_iters``
-iterations, or when the adaptive damping factor reaches ``damping_max`` (the step has
-stalled).
+trial's path depends on its target alone (:mod:`jaxik.multistart.restarts`). A trial ends on
+success, after ``max_iters`` iterations, or when it stalls: :data:`SLOW_LIMIT` iterations in
+a row that do not cut the squared residual by :data:`SLOW_RATIO`, or the adaptive damping
+factor reaching ``damping_max``.
+
+This is a second loop beside :mod:`jaxik.solvers.driver`, written for the one configuration
+:mod:`jaxik.solvers.lm` computes: its lane state is what that configuration needs and no more
+(every other solver runs in the driver). At most :data:`MAX_LANES` lanes (measured: fewer
+lanes leave a shorter tail of idle lanes at the end; :func:`jaxik.solve_batch` uses the other
+cores by running pieces on threads).
 
 Scheduling. ``lanes`` lanes iterate at once. A lane whose trial ends takes the next item of
 a work list: first every target's trial 0, then, round by round, the next trial of every
 target still unsolved (targets not currently running first; when fewer targets are left than
-lanes are free, each gets several consecutive trials in the round). So lanes never idle while work
-is left, and the last hard targets get many trials in parallel. A target is finished by its
+lanes are free, each gets several consecutive trials in the round). So lanes never idle while
+work is left, and the last hard targets get many trials in parallel. A target is finished by its
 first successful trial (ties in the same iteration: the lowest trial number); lanes still
 running other trials of it stop. A target no trial solves returns the best configuration any
 of its trials visited (lowest residual). Everything is fixed-shape, so the pool runs under
@@ -65,8 +72,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     """Solve targets ``T`` (N, 4, 4) (``valid`` (N,) marks the real ones) with the restart
     pool; see the module docstring. ``q0`` (N, dof): the starts of trial 0 (None: the
     nearest seed-bank configuration); ``bank``: :func:`make_bank` of this chain, seed and
-    dtype (None: built here; ``bank_size=0``: random first starts). ``cfg`` must be a configuration :mod:`jaxik.solvers.lm`
-    computes. Returns an :class:`IKResult`; with ``stats=True`` also a dict with the number
+    dtype (None: built here; ``bank_size=0``: random first starts). ``cfg`` must be a
+    configuration :mod:`jaxik.solvers.lm` computes. Returns an :class:`IKResult`; with ``stats=True`` also a dict with the number
     of loop iterations (``steps``) and of lane-iterations spent on targets (``lane_iters``)."""
     TRACE_COUNT["pool"] += 1
     why = lm.unsupported(cfg)
@@ -162,7 +169,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         qn = lm.project(q + stp(J, e, lam, q, lo, hi), lo, hi, wrap_mask)
         return dict(c, qc=jnp.where(live[:, None], qn, c["qc"]), q=q, e=e, J=J, m=m, lam=lam,
                     bq=jnp.where(better[:, None], q, c["bq"]), bm=jnp.where(better, mc, c["bm"]),
-                    it=it, live=live, slow=slow, succ=c["succ"] | success, ended=c["ended"] | ended)
+                    it=it, live=live, slow=slow, succ=c["succ"] | success,
+                    ended=c["ended"] | ended)
 
     if P == 1 and N == 1:
         return _one_target(s0, iterate, valid, first, hashes, Ts, K, slo, shi, lo, hi,

@@ -1,4 +1,4 @@
-"""Closed-form Levenberg-Marquardt lane: jaxik's default solver, written for speed.
+"""The Levenberg-Marquardt lane of jaxik's default solver, written for speed.
 
 The default configuration (:data:`jaxik.DEFAULT_CONFIG`) is damped least squares with
 adaptive damping that rejects residual-increasing steps (a Levenberg-Marquardt scheme,
@@ -9,9 +9,10 @@ linear rows of the geometric Jacobian, and the rotation rows are ``D omega`` wit
 angular rows and ``D = d log((I + [w]x) R R_d^T) / dw`` at ``w = 0`` (3x3, by autodiff: three
 forward-mode passes through the log instead of one per joint; analytically it is the inverse
 left Jacobian of SO(3) at the rotation vector). One iteration is then one pass of forward
-kinematics with the geometric Jacobian, a 3x3 product and a 6x6 Cholesky solve. ``tests/test_pool.py`` checks :func:`evaluate`
-against the generic autodiff error Jacobian of :mod:`jaxik.solvers.residual` and one
-:func:`step` against the generic driver.
+kinematics with the geometric Jacobian, a 3x3 product and a 6x6 Cholesky solve.
+``tests/test_pool.py`` checks :func:`evaluate` against the generic autodiff error Jacobian of
+:mod:`jaxik.solvers.residual` and against finite differences, and :func:`step` against the
+DLS formula in numpy.
 
 All functions act on one lane (no batch axes); :mod:`jaxik.multistart.pool` maps them.
 """
@@ -30,7 +31,8 @@ from ..rotations.so3 import log_from_quat
 from .config import SolverConfig
 from .linalg import damped_solve, dsum
 
-__all__ = ["unsupported", "evaluate", "step", "bounded_step", "project", "LM_METRIC_KEY", "DEFAULT_CONFIG",
+__all__ = ["unsupported", "evaluate", "step", "bounded_step", "project", "LM_METRIC_KEY",
+           "DEFAULT_CONFIG",
            "FLOAT32_TOLERANCES"]
 
 #: the metric key of the residual this module computes
