@@ -231,7 +231,7 @@ def test_first_use_under_jit_caches_nothing_traced():
 def test_pieces_cover_the_batch_evenly():
     from jaxik.multistart.api import pieces
     for n, chunk, workers in [(1, 8192, 2), (300, 8192, 2), (600, 8192, 2), (10000, 8192, 2),
-                              (100000, 8192, 2), (5000, 1000, 3), (7, 2, 4)]:
+                              (100000, 8192, 2), (5000, 1000, 3), (7, 2, 4), (1000, 100, 2)]:
         p = pieces(n, chunk, workers, min_piece=256 if n > 10 else 1)
         assert p[0][0] == 0 and p[-1][1] == n
         assert all(a < b for a, b in p) and all(p[i][1] == p[i + 1][0] for i in range(len(p) - 1))

@@ -225,8 +225,8 @@ def pieces(n: int, chunk_size: int, workers: int, min_piece: int = MIN_PIECE) ->
     ``chunk_size`` each, at least one per worker when each keeps ``min_piece`` targets, a
     multiple of ``workers`` pieces when there are more, and sizes as even as possible."""
     k = max(-(-n // chunk_size), min(workers, max(1, n // min_piece)))
-    if k > workers:  # a whole number of rounds of the workers
-        k = min(-(-k // workers) * workers, max(1, n // min_piece))
+    if k > workers:  # a whole number of rounds of the workers (never above chunk_size)
+        k = min(-(-k // workers) * workers, n)
     base, extra = divmod(n, k)
     out, a = [], 0
     for i in range(k):
