@@ -70,6 +70,7 @@ import numpy as np  # noqa: E402
 
 import jaxik  # noqa: E402
 from jaxik.metrics import geodesic_criterion  # noqa: E402
+from jaxik.multistart.api import even_split  # noqa: E402
 
 #: packages whose installed versions the peer's installation must leave unchanged
 PINNED = ("jax", "jaxlib", "numpy", "scipy")
@@ -371,15 +372,7 @@ def split_chunks(n: int, parts: int) -> list:
     if isinstance(parts, bool) or not isinstance(parts, (int, np.integer)) or parts < 1:
         raise ValueError(f"parts must be a positive integer, got {parts!r}")
     parts = min(int(parts), int(n))
-    if parts == 0:
-        return []
-    base, extra = divmod(int(n), parts)
-    out, a = [], 0
-    for i in range(parts):
-        b = a + base + (1 if i < extra else 0)
-        out.append((a, b))
-        a = b
-    return out
+    return even_split(int(n), parts) if parts else []
 
 
 def merge_chunks(results, ranges, n: int):

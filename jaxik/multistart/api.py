@@ -26,7 +26,7 @@ from .restarts import cached_bank
 from .starts import as_index
 from .traced import TracedRunner
 
-__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "TRACE_COUNT", "MIN_PIECE",
+__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split", "TRACE_COUNT", "MIN_PIECE",
            "POOL_CHUNK", "ENGINE_CHUNK"]
 
 #: incremented each time :func:`solve`'s core is traced (tests assert no recompiles)
@@ -227,6 +227,12 @@ def pieces(n: int, chunk_size: int, workers: int, min_piece: int = MIN_PIECE) ->
     k = max(-(-n // chunk_size), min(workers, max(1, n // min_piece)))
     if k > workers:  # a whole number of rounds of the workers (never above chunk_size)
         k = min(-(-k // workers) * workers, n)
+    return even_split(n, k)
+
+
+def even_split(n: int, k: int) -> list:
+    """``k`` contiguous ``(start, stop)`` ranges covering ``range(n)``, sizes differing by at
+    most one (the first ``n % k`` one longer)."""
     base, extra = divmod(n, k)
     out, a = [], 0
     for i in range(k):
