@@ -1,4 +1,6 @@
-"""Run the thesis's pose-projection experiments (chapter 6, section 6.2, Tests 1-10).
+"""Run the thesis's experiments (chapter 6): pose projection (6.2, Tests 1-10), trajectory
+projection (6.3, Test 11), trajectory generation (6.4, Test 12) and the analytic PR2 arm's
+optimal redundancy resolution (6.2.1, Table 6.5, Test 13).
 
     python benchmarks/thesis/run.py --test all            # full sizes (RND1000 ...)
     python benchmarks/thesis/run.py --quick --test 1 --test 5
@@ -32,7 +34,7 @@ jax.config.update("jax_enable_x64", True)  # a benchmark script may choose the p
 MODULES = {
     1: "t01_algorithms", 2: "t02_mni_gpm", 3: "t03_joint_limits", 4: "t04_mni_vjm",
     5: "t05_metrics", 6: "t06_dls_cdf", 7: "t07_dls_adf", 8: "t08_mspt", 9: "t09_kdtree",
-    10: "t10_kdtree_best",
+    10: "t10_kdtree_best", 11: "t11_tps", 12: "t12_tgs", 13: "t13_orr",
 }
 
 
@@ -46,13 +48,13 @@ def parse_tests(values) -> list[int]:
             elif tok.isdigit() and int(tok) in MODULES:
                 out.append(int(tok))
             else:
-                raise SystemExit(f"--test: expected 1..10 or 'all', got {tok!r}")
+                raise SystemExit(f"--test: expected 1..{max(MODULES)} or 'all', got {tok!r}")
     return list(dict.fromkeys(out))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--test", action="append", help="test number 1..10, a comma list or "
+    ap.add_argument("--test", action="append", help="test number 1..13, a comma list or "
                     "'all' (repeatable; default all)")
     ap.add_argument("--quick", action="store_true", help="reduced sizes (fewer targets, "
                     "robots and sweep points)")
