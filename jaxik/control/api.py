@@ -1,0 +1,307 @@
+"""Trajectory projection (:func:`track`, thesis 1.3.2 / 3.4.1.2 / 6.3) and trajectory generation
+(:func:`generate`, 1.3.3 / 3.4.1.1 / 6.4): one ``lax.scan`` over time per trajectory, ``vmap``
+over a batch of trajectories, all in one compiled call.
+
+Both return a :class:`~jaxik.control.trajectory.Trajectory`. Gains, limits, tolerances, ``dt``
+and the paths are traced arrays: new values of the same shapes never recompile. Both work
+under the caller's ``jit`` and ``vmap``, and ``jax.grad`` of a function of ``Trajectory.q``
+w.r.t. the path (or ``q0``) is defined (the lock decision, the feasibility factor and the
+reported errors are piecewise constant in the inputs and carry no gradient).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..kinematics import check_q, ee_pose_lane
+from ..solvers.residual import pose_errors
+from . import law, spline
+from .config import ControlConfig
+from .trajectory import Trajectory, TrajectoryStatus
+
+__all__ = ["track", "generate", "RELATIVE"]
+
+RELATIVE = (False, True, "base", "tool")
+
+#: default of :func:`generate`: arrival within 0.1 mm and 1 mrad
+GENERATE_CONFIG = ControlConfig(pos_tol=1e-4, rot_tol=1e-3)
+
+
+def _is_tracer(x):
+    return isinstance(x, jax.core.Tracer)
+
+
+def _positive(value, name, allow_none=True):
+    if value is None:
+        if allow_none:
+            return None
+        raise ValueError(f"{name} is required")
+    if _is_tracer(value):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)) or not np.all(arr > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return value
+
+
+def _config(config, default):
+    if config is None:
+        return default
+    if isinstance(config, ControlConfig):
+        return config
+    if isinstance(config, dict):
+        return ControlConfig(**config)
+    raise ValueError(f"config must be a jaxik.control.ControlConfig, a dict of its fields or "
+                     f"None, got {type(config).__name__}")
+
+
+def _poses(poses, name, min_samples=0):
+    P = jnp.asarray(poses)
+    if not jnp.issubdtype(P.dtype, jnp.floating):
+        P = P.astype(jnp.result_type(float))
+    if P.ndim < 2 + (min_samples > 0) or P.shape[-2:] != (4, 4):
+        want = "(..., S, 4, 4)" if min_samples else "(..., 4, 4)"
+        raise ValueError(f"{name} must have shape {want}, got shape {tuple(P.shape)}")
+    if min_samples and P.shape[-3] < min_samples:
+        raise ValueError(f"{name} needs at least {min_samples} samples along axis -3, got "
+                         f"{P.shape[-3]}")
+    if not _is_tracer(P) and not np.all(np.isfinite(np.asarray(P))):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return P
+
+
+def _relative(relative):
+    if relative is False or relative is None:
+        return "absolute"
+    if relative is True or relative == "base":
+        return "base"
+    if relative == "tool":
+        return "tool"
+    raise ValueError(f"relative must be False, True ('base') or 'tool', got {relative!r}")
+
+
+def _apply_relative(mode, T0, P):
+    """Targets from a relative path: ``'base'``: positions added to the start position and
+    rotations applied before the start orientation, both in base axes (``p0 + p_k``,
+    ``R_k R0``); ``'tool'``: ``T0 @ P_k`` (the path expressed in the start end-effector
+    frame)."""
+    if mode == "tool":
+        return jnp.einsum("ij,sjk->sik", T0, P)
+    R = jnp.einsum("sij,jk->sik", P[:, :3, :3], T0[:3, :3])
+    p = P[:, :3, 3] + T0[:3, 3]
+    top = jnp.concatenate([R, p[:, :, None]], -1)
+    bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0], P.dtype), (P.shape[0], 1, 4))
+    return jnp.concatenate([top, bottom], -2)
+
+
+def _in_limits(chain, q):
+    lim = jnp.asarray(np.asarray(chain.limited, bool))
+    lo = jnp.asarray(chain.lower).astype(q.dtype)
+    hi = jnp.asarray(chain.upper).astype(q.dtype)
+    slack = 64 * jnp.finfo(q.dtype).eps
+    ok = (q >= lo - slack) & (q <= hi + slack)
+    return jnp.all(jnp.where(lim, ok, True), axis=-1)
+
+
+def _run(lane, cfg, q0, order, T_now, T_next, T_dot, T_ddot):
+    lam0 = jnp.asarray(cfg.damping, q0.dtype) ** 2
+    carry0 = law.Carry(q0, jnp.zeros_like(q0), lam0)
+
+    def body(carry, x):
+        Tn, Tx, Td, Tdd = x
+        if order == 1:
+            carry, locked = law.first_order(lane, cfg, carry, Tn, Tx, Td)
+        else:
+            carry, locked = law.second_order(lane, cfg, carry, Tn, Tx, Td, Tdd)
+        return carry, (carry.q, locked)
+
+    _, (qs, locked) = jax.lax.scan(body, carry0, (T_now, T_next, T_dot, T_ddot))
+    qs = jnp.concatenate([q0[None], qs], 0)
+    locked = jnp.concatenate([jnp.zeros((1,), bool), locked], 0)
+    return qs, locked
+
+
+def _errors(chain, qs, Ys):
+    sg = jax.lax.stop_gradient
+    T = jax.vmap(lambda x: ee_pose_lane(chain, x, 0))(sg(qs))
+    return pose_errors(T, sg(Ys))
+
+
+def _status(success_path, in_limits, locked, reached=None):
+    code = jnp.where(jnp.any(locked), TrajectoryStatus.LOCKED, TrajectoryStatus.OK)
+    if reached is not None:
+        code = jnp.where(reached, code, TrajectoryStatus.NOT_REACHED)
+    code = jnp.where(success_path, code, TrajectoryStatus.OUT_OF_TOLERANCE)
+    return jnp.where(in_limits, code, TrajectoryStatus.OUT_OF_LIMITS).astype(jnp.int32)
+
+
+@partial(jax.jit, static_argnames=("mode", "order"))
+def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order):
+    def one(Pi, qi):
+        lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype)
+        if mode == "absolute":
+            Y = Pi
+        else:
+            Y = _apply_relative(mode, ee_pose_lane(chain, qi, 0), Pi)
+        T_dot = (Y[1:] - Y[:-1]) / dt
+        acc = (Y[2:] - 2.0 * Y[1:-1] + Y[:-2]) / (dt * dt)
+        T_ddot = jnp.concatenate([jnp.zeros_like(Y[:1]), acc], 0)
+        qs, locked = _run(lane, cfg, qi, order, Y[:-1], Y[1:], T_dot, T_ddot)
+        pe, re = _errors(chain, qs, Y)
+        v0 = (qs[1] - qs[0]) / dt
+        vN = (qs[-1] - qs[-2]) / dt
+        M = spline.moments(qs, dt, v0, vN)
+        vel = spline.knot_velocities(qs, M, dt)
+        S = qs.shape[0]
+        t = jnp.arange(S, dtype=qi.dtype) * dt
+        ok_path = jnp.all((pe <= cfg.pos_tol) & (re <= cfg.rot_tol))
+        in_lim = jnp.all(_in_limits(chain, qs))
+        return Trajectory(
+            t=t, q=qs, qdot=vel, qddot=M, pos_err=pe, rot_err=re, locked=locked,
+            success=ok_path & in_lim, status=_status(ok_path, in_lim, locked),
+            steps=jnp.asarray(S - 1, jnp.int32), duration=t[-1],
+            max_speed=spline.max_speed(qs, M, dt), max_acceleration=spline.max_acceleration(M),
+            joint_names=tuple(chain.active_joint_names))
+
+    return jax.vmap(one)(P, q0)
+
+
+def _lead(P_lead, q0, chain):
+    try:
+        return tuple(np.broadcast_shapes(tuple(P_lead), tuple(q0.shape[:-1])))
+    except ValueError as err:
+        raise ValueError(f"the batch shapes of the path {tuple(P_lead)} and q0 "
+                         f"{tuple(q0.shape[:-1])} do not broadcast") from err
+
+
+def _unflatten(tr, lead):
+    return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), tr)
+
+
+def _limits_arg(v, name, dtype):
+    v = _positive(v, name)
+    return jnp.asarray(jnp.inf if v is None else v, dtype)
+
+
+def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=None,
+          relative=False, order: int = 1) -> Trajectory:
+    """Trajectory projection: follow the end-effector path ``poses`` from the joints ``q0``.
+
+    * ``poses``: ``(S, 4, 4)`` or ``(..., S, 4, 4)`` targets sampled every ``dt`` seconds (a
+      batch of paths); ``q0``: ``(dof,)`` or ``(..., dof)``, broadcast against the batch.
+    * ``relative``: ``False`` (poses in the base frame; the first should be the current
+      end-effector pose), ``True``/``'base'`` (thesis 1.3.2.3: the path is an offset from the
+      start pose, ``p0 + p_k`` and ``R_k R0`` in base axes; the first sample should be the
+      identity) or ``'tool'`` (``T0 @ P_k``, the path in the start end-effector frame).
+    * ``order``: 1 (eq. 3.59: ``qdot = -J_e^+ (k e + J_t ydot)``, one step per sample) or 2
+      (eq. 3.68, ``Kp``/``Kd`` of the config).
+    * ``qdot_max`` (rad/s, scalar or per joint), ``qddot_max`` (rad/s^2): every step is scaled
+      into the feasibility interval (same factor for all joints) and the joint limits.
+    * ``config``: :class:`ControlConfig` (metric, JPI/DLS/DLS(ADF), VJM(TM), GPM objective,
+      gains, tolerances); default JPI, ``DiCaCo+AxInPr(ijk)``, ``k = 1/dt``, 10 mm / 1 deg.
+
+    A step that would increase the pose residual (the target left the workspace, a
+    singularity) is rejected: the arm holds still (``Trajectory.locked``) and resumes when the
+    target comes back within reach. Never returns NaN for finite inputs."""
+    cfg = _config(config, ControlConfig())
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 or 2, got {order!r}")
+    mode = _relative(relative)
+    P = _poses(poses, "poses", min_samples=2)
+    q0 = check_q(chain, q0, "q0")
+    _positive(dt, "dt", allow_none=False)
+    dtype = jnp.result_type(P.dtype, q0.dtype)
+    lead = _lead(P.shape[:-3], q0, chain)
+    S = P.shape[-3]
+    B = int(np.prod(lead)) if lead else 1
+    Pf = jnp.broadcast_to(P.astype(dtype), lead + P.shape[-3:]).reshape((B, S, 4, 4))
+    qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
+    tr = _track_core(chain, cfg, Pf, qf, jnp.asarray(dt, dtype),
+                     _limits_arg(qdot_max, "qdot_max", dtype),
+                     _limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order)
+    return _unflatten(tr, lead)
+
+
+@partial(jax.jit, static_argnames=("order", "n_samples"))
+def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples):
+    def one(Ti, qi):
+        lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype)
+        n = n_samples - 1
+        Ys = jnp.broadcast_to(Ti, (n, 4, 4))
+        zero = jnp.zeros_like(Ys)
+        qs, locked = _run(lane, cfg, qi, order, Ys, Ys, zero, zero)
+        pe, re = _errors(chain, qs, jnp.broadcast_to(Ti, (n_samples, 4, 4)))
+        within = (pe <= cfg.pos_tol) & (re <= cfg.rot_tol)
+        reached = jnp.any(within)
+        steps = jnp.where(reached, jnp.argmax(within), n).astype(jnp.int32)
+        # holding still at the goal is not a lock
+        locked = locked & (jnp.arange(n_samples) <= steps)
+        M = spline.moments(qs, dt)
+        v_all = spline.max_speed(qs, M, dt)
+        a_all = spline.max_acceleration(M)
+        stretch = jnp.maximum(jnp.max(v_all / vmax), jnp.sqrt(jnp.max(a_all / amax)))
+        f = jnp.maximum(1.0, jax.lax.stop_gradient(stretch))
+        h = dt * f
+        vel = spline.knot_velocities(qs, M, dt) / f
+        t = jnp.arange(n_samples, dtype=qi.dtype) * h
+        in_lim = jnp.all(_in_limits(chain, qs))
+        return Trajectory(
+            t=t, q=qs, qdot=vel, qddot=M / (f * f), pos_err=pe, rot_err=re, locked=locked,
+            success=reached & in_lim, status=_status(reached, in_lim, locked, reached),
+            steps=steps, duration=steps * h, max_speed=v_all / f,
+            max_acceleration=a_all / (f * f), joint_names=tuple(chain.active_joint_names))
+
+    return jax.vmap(one)(T, q0)
+
+
+def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None,
+             order: int = 1, n_samples: int | None = None,
+             max_duration: float = 10.0, accel_fraction=0.5) -> Trajectory:
+    """Trajectory generation: a feasible joint trajectory from ``q0`` (at rest) to the goal
+    pose ``T_target`` ``(4, 4)`` or ``(..., 4, 4)`` (thesis 1.3.3, law 3.55 for ``order=1``,
+    3.69 for ``order=2``).
+
+    Every step is scaled into the joint limits and the speed limit ``qdot_max`` (one factor for
+    all joints, the feasibility interval of 4.8-4.11) and each joint's change of speed is
+    clipped to ``accel_fraction * qddot_max * dt``. The samples are then joined by a clamped cubic spline (zero
+    velocity at both ends); its speed and acceleration are evaluated exactly at and between the
+    samples, and when they exceed the limits the time axis is stretched by the smallest factor
+    that brings them within (so ``Trajectory.t`` may be spaced wider than ``dt``). The spline
+    through a bang-bang acceleration profile overshoots it at the switches, so the samples are
+    generated with ``accel_fraction`` (default 0.5) of the limit, which leaves the stretch
+    small; ``accel_fraction=1`` asks the samples for the full limit and stretches more.
+
+    ``n_samples`` (static) fixes the number of samples (default ``max_duration / dt + 1``);
+    ``Trajectory.steps`` is the first sample within the config's tolerance (default
+    :data:`GENERATE_CONFIG`: 0.1 mm / 1 mrad) and ``Trajectory.duration`` its time; the samples
+    after it keep converging on the goal."""
+    cfg = _config(config, GENERATE_CONFIG)
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 or 2, got {order!r}")
+    T = _poses(T_target, "T_target")
+    q0 = check_q(chain, q0, "q0")
+    _positive(dt, "dt", allow_none=False)
+    _positive(qdot_max, "qdot_max", allow_none=False)
+    _positive(qddot_max, "qddot_max", allow_none=False)
+    _positive(accel_fraction, "accel_fraction", allow_none=False)
+    if n_samples is None:
+        if _is_tracer(dt):
+            raise ValueError("n_samples is required when dt is traced")
+        n_samples = int(math.ceil(float(max_duration) / float(dt))) + 1
+    if not isinstance(n_samples, (int, np.integer)) or n_samples < 2:
+        raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
+    dtype = jnp.result_type(T.dtype, q0.dtype)
+    lead = _lead(T.shape[:-2], q0, chain)
+    B = int(np.prod(lead)) if lead else 1
+    Tf = jnp.broadcast_to(T.astype(dtype), lead + (4, 4)).reshape((B, 4, 4))
+    qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
+    tr = _generate_core(chain, cfg, Tf, qf, jnp.asarray(dt, dtype),
+                        jnp.asarray(qdot_max, dtype), jnp.asarray(qddot_max, dtype),
+                        jnp.asarray(accel_fraction, dtype), order=order, n_samples=int(n_samples))
+    return _unflatten(tr, lead)
