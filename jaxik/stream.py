@@ -426,7 +426,6 @@ def merge_results(paths, out_path) -> int:
     """Join parquet result files (the parts of a run, or the per-process files of a
     multi-process run) into ``out_path`` (atomically), sorted by ``target``; every target index
     must appear exactly once. Returns the number of rows."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
     paths = [os.fspath(p) for p in paths]
@@ -566,7 +565,7 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
     ``workers``, its own ``chunk_size`` as ``piece_size``, overrides...).
 
     Returns a summary dict (``n`` targets, ``solved``, ``chunks``, ``skipped`` chunks found
-    finished, ``seconds``, ``out``). Interrupted by KeyboardInterrupt, the finished chunks stay
+    finished, ``new`` targets solved by this call, ``seconds``, ``out``). Interrupted by KeyboardInterrupt, the finished chunks stay
     written and the interrupt propagates.
     """
     from .chain import Chain
@@ -627,7 +626,7 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
             if old == manifest:
                 solved = int(_count_solved(out_path))
                 return dict(n=stop - start, solved=solved, chunks=len(chunks),
-                            skipped=len(chunks), seconds=0.0, out=out_path)
+                            skipped=len(chunks), new=0, seconds=0.0, out=out_path)
         if os.path.isdir(pdir):
             mpath = os.path.join(pdir, MANIFEST)
             old = None
@@ -702,4 +701,5 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
         solved = _finalize(pdir, out_path, chunks, manifest)
         _clear_parts(pdir)
     return dict(n=total, solved=solved, chunks=len(chunks), skipped=len(done_set),
+                new=state["fresh"],
                 seconds=time.perf_counter() - t0, out=out_path)

@@ -3,6 +3,9 @@
     jaxik solve --robot pa10 --random 10000 --seed 0
     jaxik solve --robot pa10 --targets poses.csv --out solutions.csv --config "JPI-VJM(TM)"
     jaxik solve --urdf arm.urdf --base-link base --tip-link tool0 --targets poses.npz
+    jaxik solve --robot pa10 --targets big.npz --out result.parquet --chunk 65536 [--resume]
+    jaxik solve --robot pa10 --targets big.parquet --out result.parquet --distributed \
+        --coordinator host0:1234 --num-processes 4 --process-id 0
 
 Every option is checked before any work: a bad ``--out`` (unknown extension, missing or
 unwritable directory) or ``--chunk`` (not a positive integer) is refused at once.
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 
@@ -50,7 +54,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                      help="CSV / TXT / NPZ / NPY file of target poses (layouts below)")
     p.add_argument("--seed", type=_int_at_least(0), default=0,
                    help="seed of --random and of random restarts (default 0)")
-    p.add_argument("--out", metavar="FILE", help="write solutions (.csv or .npz, layouts below)")
+    p.add_argument("--out", metavar="FILE",
+                   help="write solutions (.csv, .npz or .parquet, layouts below); --targets with "
+                        "a .parquet --out streams the file chunk by chunk, resumable")
     p.add_argument("--config", default=None,
                    help='thesis-style key, e.g. "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60" or "THESIS" '
                         '(default: jaxik.DEFAULT_CONFIG, 1e-6 m / 1e-6 rad with restarts)')
@@ -69,7 +75,22 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                         '"restart:128" with the default config, one start with --config)')
     p.add_argument("--chunk", type=_int_at_least(1), default=None,
                    help="targets per compiled call (a positive integer; default 8192 with the "
-                        "default config, 4096 otherwise)")
+                        "default config, 4096 otherwise); in a stream (.parquet --out) the "
+                        "targets read, solved and written at a time (default 65536)")
+    p.add_argument("--resume", action="store_true",
+                   help="stream: continue an interrupted run into the same --out, solving only "
+                        "the chunks not yet written")
+    p.add_argument("--distributed", action="store_true",
+                   help="stream: one of several processes (jax.distributed); solves its share "
+                        "of --targets into FILE.process-<i>-of-<P>.parquet. Process ids come "
+                        "from the options below or the launcher's environment")
+    p.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                   help="with --distributed: address of process 0 (default: "
+                        "JAXIK_COORDINATOR / JAX_COORDINATOR_ADDRESS or the cluster's)")
+    p.add_argument("--num-processes", type=_int_at_least(1), default=None, metavar="P",
+                   help="with --distributed: number of processes")
+    p.add_argument("--process-id", type=_int_at_least(0), default=None, metavar="I",
+                   help="with --distributed: this process's id, 0 .. P-1")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--no-warm", action="store_true",
@@ -84,8 +105,9 @@ def check_out_path(path: str) -> str:
     if os.path.isdir(path):
         raise ValueError(f"--out {path}: is a directory")
     low = path.lower()
-    if not (low.endswith(".csv") or low.endswith(".npz")):
-        raise ValueError(f"--out {path}: unknown file type (use a .csv or .npz file name)")
+    if not (low.endswith(".csv") or low.endswith(".npz") or low.endswith(".parquet")):
+        raise ValueError(f"--out {path}: unknown file type (use a .csv, .npz or .parquet file "
+                         f"name)")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f"--out {path}: directory {folder} does not exist")
@@ -107,6 +129,14 @@ def _write(path: str, chain, res, T) -> None:
                 for c in df.columns if not c.startswith("q_")}
         np.savez(path, q=np.asarray(res.q).reshape(-1, len(names)),
                  joint_names=np.asarray(names), T=np.asarray(T), **cols)
+    elif path.lower().endswith(".parquet"):
+        tmp = f"{path}.tmp-{os.getpid()}"
+        try:
+            df.reset_index().to_parquet(tmp, index=False)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
     else:
         df.to_csv(path, float_format="%.17g")
 
@@ -120,11 +150,20 @@ def run_solve(args) -> int:
 
     from ..kinematics import fk
     import jaxik
-    from ..solvers import make_config
 
+    streaming = bool(args.out and args.targets and args.out.lower().endswith(".parquet"))
     try:
+        if (args.resume or args.distributed) and not streaming:
+            raise ValueError(f"{'--resume' if args.resume else '--distributed'} needs a stream: "
+                             f"--targets FILE and --out FILE.parquet")
+        if not args.distributed and (args.coordinator or args.num_processes is not None or
+                                     args.process_id is not None):
+            raise ValueError("--coordinator, --num-processes and --process-id need "
+                             "--distributed")
         if args.out:
             check_out_path(args.out)
+        if streaming:
+            return _run_stream(args)
         chain = load_model(args)
         dtype = np.float32 if args.float32 else np.float64
         if args.random is not None:
@@ -132,28 +171,7 @@ def run_solve(args) -> int:
             T = np.asarray(fk(chain, jnp.asarray(q, dtype)))
         else:
             T = load_targets(args.targets).astype(dtype)
-        over = {}
-        if args.mni is not None:
-            over["max_iters"] = args.mni
-        if args.strict:
-            over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
-        default = args.config is None
-        cfg = jaxik.DEFAULT_CONFIG.replace(**over) if default else \
-            make_config(args.config, **over)
-        if default and args.float32 and not args.strict:
-            from ..solvers.lm import FLOAT32_TOLERANCES
-            cfg = cfg.replace(pos_tol=FLOAT32_TOLERANCES[0], rot_tol=FLOAT32_TOLERANCES[1])
-        seeds, extra = args.seeds, {}
-        if args.restarts:
-            if seeds:
-                raise ValueError("--restarts and --seeds cannot be combined: --seeds decides "
-                                 "the starting points")
-            if default:
-                seeds = f"restart:{args.restarts + 1}"
-            else:
-                # q0, then up to K random starts of the full MNI each, for the unsolved targets
-                seeds = f"serial:{args.restarts + 1}"
-                extra["iters_per_trial"] = int(np.asarray(cfg.max_iters))
+        cfg, seeds, extra, default = _solve_options(args)
 
         def run():
             t0 = time.perf_counter()
@@ -197,4 +215,92 @@ def run_solve(args) -> int:
         except (ValueError, OSError) as exc:
             raise SystemExit(f"error: {exc}") from None
         print(f"wrote {args.out}")
+    return 0
+
+
+def _process_out(path: str, index: int, count: int) -> str:
+    """``result.parquet`` -> ``result.process-00001-of-00004.parquet`` (several processes)."""
+    if count == 1:
+        return path
+    return f"{path[:-len('.parquet')]}.process-{index:05d}-of-{count:05d}.parquet"
+
+
+def _solve_options(args):
+    """``(config, seeds, extra solve arguments, default config?)`` from the options."""
+    import jaxik
+    from ..solvers import make_config
+
+    over = {}
+    if args.mni is not None:
+        over["max_iters"] = args.mni
+    if args.strict:
+        over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
+    default = args.config is None
+    cfg = jaxik.DEFAULT_CONFIG.replace(**over) if default else make_config(args.config, **over)
+    if default and args.float32 and not args.strict:
+        from ..solvers.lm import FLOAT32_TOLERANCES
+        cfg = cfg.replace(pos_tol=FLOAT32_TOLERANCES[0], rot_tol=FLOAT32_TOLERANCES[1])
+    seeds, extra = args.seeds, {}
+    if args.restarts:
+        if seeds:
+            raise ValueError("--restarts and --seeds cannot be combined: --seeds decides "
+                             "the starting points")
+        if default:
+            seeds = f"restart:{args.restarts + 1}"
+        else:
+            seeds = f"serial:{args.restarts + 1}"
+            extra["iters_per_trial"] = int(np.asarray(cfg.max_iters))
+    return cfg, seeds, extra, default
+
+
+def _run_stream(args) -> int:
+    """``--targets FILE --out FILE.parquet``: :func:`jaxik.stream.solve_stream`."""
+    import signal
+
+    from .. import distributed, stream
+
+    index, count = 0, 1
+    if args.distributed:
+        index, count = distributed.initialize(args.coordinator, args.num_processes,
+                                              args.process_id)
+    chain = load_model(args)
+    cfg, seeds, extra, default = _solve_options(args)
+    chunk = args.chunk or stream.STREAM_CHUNK
+    with stream.open_targets(args.targets) as r:
+        n = len(r)
+    share = distributed.process_share(n, chunk, index=index, count=count)
+    out = _process_out(args.out, index, count)
+    if count > 1:
+        print(f"process {index} of {count}: targets {share[0]}:{share[1]} of {n} -> {out}")
+    old = signal.getsignal(signal.SIGTERM)
+
+    def stop(signum, frame):  # a scheduler's SIGTERM stops like Ctrl-C: finished chunks stay
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        summary = stream.solve_stream(
+            chain, args.targets, out, chunk_size=chunk, resume=args.resume,
+            progress=not args.quiet, share=share,
+            dtype=np.float32 if args.float32 else np.float64, config=cfg, seed=args.seed,
+            seeds=seeds, **extra)
+    except KeyboardInterrupt:
+        done = len(stream.part_paths(out))
+        print(f"\ninterrupted: {done} finished chunk(s) kept in {out}.parts; run the same "
+              f"command with --resume to continue", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    m = summary["n"]
+    name = "default (jaxik.DEFAULT_CONFIG)" if default else cfg.name
+    print(f"robot {chain.name} ({chain.dof} dof), {m} targets in {summary['chunks']} chunk(s) "
+          f"of {chunk}, config {name}"
+          f"{f', seeds {seeds}' if seeds else ''}")
+    if summary["skipped"]:
+        print(f"resumed: {summary['skipped']} chunk(s) were already written")
+    print(f"success {100 * summary['solved'] / max(m, 1):.2f} %")
+    if summary["seconds"] > 0 and summary["new"] > 0:
+        print(f"time {summary['seconds']:.2f} s (compilation included), "
+              f"{summary['new'] / summary['seconds']:,.0f} solves/s")
+    print(f"wrote {out}")
     return 0

@@ -1,4 +1,7 @@
-"""Target pose files of ``jaxik solve --targets``: CSV, NPZ and NPY layouts.
+"""Target pose files of ``jaxik solve --targets``: CSV, NPZ, NPY and parquet layouts.
+
+Whole files are read by :func:`load_targets`; a stream (``--out FILE.parquet``) reads them
+chunk by chunk through :func:`jaxik.stream.open_targets`.
 
 :data:`FORMATS` is the text that ``jaxik solve --help`` prints.
 """
@@ -18,6 +21,8 @@ target files (--targets FILE):
                  x,y,z,qw,qx,qy,qz
   .npz         an array named T, poses or targets (or the file's only array)
   .npy         a single array
+  .parquet     16 or 7 numeric columns as above, in that order (a leading integer column
+               named target is skipped); read by row groups
   arrays (npz/npy) have shape (N, 4, 4), (N, 16) or (N, 7) as above. Metres and the robot's
   base frame. Rotations written with a few decimals are fine: rotations within 1e-4 of
   orthonormal are re-orthonormalised by the solver; quaternions are normalised.
@@ -28,6 +33,12 @@ output files (--out FILE):
         iterations, trial, n_trials, stage, reached, in_range, residual_norm, then q_<joint>
         for every joint (rad / m)
   .npz  the same columns as arrays, plus q (N, dof), joint_names and the targets T (N, 4, 4)
+  .parquet  the .csv columns (target as a column). With --targets this is a stream: the
+        targets are read and solved --chunk at a time (default 65536), every finished chunk
+        is written at once to FILE.parquet.parts/ and the parts are joined into FILE at the
+        end; --resume continues an interrupted run. Memory stays bounded by a chunk.
+  --distributed  each process solves its share (whole chunks) of --targets and writes
+        FILE.process-<i>-of-<P>.parquet (jaxik.stream.merge_results joins them)
 """
 
 
@@ -112,7 +123,7 @@ def _np_load(path: str):
 
 
 def load_targets(path: str) -> np.ndarray:
-    """Read target poses ``(N, 4, 4)`` (float64) from a CSV / NPZ / NPY file (see
+    """Read target poses ``(N, 4, 4)`` (float64) from a CSV / NPZ / NPY / parquet file (see
     :data:`FORMATS`); a malformed file is a ``ValueError`` naming the file and the row."""
     low = str(path).lower()
     try:
@@ -130,8 +141,14 @@ def load_targets(path: str) -> np.ndarray:
             A = _np_load(path)
         elif low.endswith(".csv") or low.endswith(".txt"):
             A = _read_csv(path)
+        elif low.endswith(".parquet") or low.endswith(".pq"):
+            from ..stream import open_targets
+
+            with open_targets(path) as r:
+                return r.read(0, len(r))
         else:
-            raise ValueError(f"{path}: unknown file type (use .csv, .txt, .npz or .npy)")
+            raise ValueError(f"{path}: unknown file type (use .csv, .txt, .npz, .npy or "
+                             f".parquet)")
     except (OSError, UnicodeDecodeError, EOFError) as exc:
         raise ValueError(f"cannot read {path}: {exc}") from None
     return _rows_to_poses(np.asarray(A), str(path))
