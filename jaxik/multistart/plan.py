@@ -24,6 +24,12 @@ Strategy language (``jaxik.solve(..., seeds=...)``):
 ``"stepwise:D"`` (6.5, binary stepwise approach)
     on failure aim at the pose halfway between the start pose and the target, solve that
     (recursively), then resume towards the target, up to depth ``D`` (``D <= 8``).
+``"analytic"`` / ``"analytic:K"`` (PR2 arms, :mod:`jaxik.analytic.pr2`)
+    ``K`` (default 1) exact closed-form solutions as starts, iterated at once: the in-range
+    solutions at a grid of shoulder-pan angles across the joint's range, the ``K`` with the
+    smallest weighted mid-range distance (4.67) first; a target with fewer in-range solutions
+    fills the rest with ``q0``. A start that is a solution needs no iteration. Only for PR2
+    arm chains (a ValueError names ``chain`` otherwise).
 ``"A,B,..."`` (cascade)
     stage B runs only on the targets stage A left unsolved, and so on.
 
@@ -38,9 +44,12 @@ import re
 from dataclasses import dataclass
 
 __all__ = ["Stage", "Plan", "parse_plan", "parse_strategy", "STRATEGIES", "DEFAULT_SEEDS",
-           "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS"]
+           "MAX_ANALYTIC_STARTS", "RECOMMENDED_CONFIG", "RECOMMENDED_SEEDS"]
 
-STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise", "restart")
+STRATEGIES = ("single", "serial", "kdtree", "parallel", "race", "stepwise", "restart", "analytic")
+
+#: the most starts ``"analytic:K"`` takes (its grid has 32 shoulder-pan angles, 8 branches each)
+MAX_ANALYTIC_STARTS = 64
 
 #: the default multi-start strategy of :data:`jaxik.DEFAULT_CONFIG` (``seeds=None``)
 DEFAULT_SEEDS = "restart:128"
@@ -74,7 +83,7 @@ class Stage:
 
     @property
     def uses_q0(self) -> bool:
-        return self.kind != "kdtree"
+        return self.kind not in ("kdtree", "analytic")
 
     @property
     def random_starts(self) -> int:
@@ -90,6 +99,8 @@ class Stage:
             return f"stepwise:{self.depth}"
         if self.kind == "kdtree":
             return f"kdtree:{self.k}" + (":parallel" if self.parallel else "")
+        if self.kind == "analytic" and self.k == 1:
+            return "analytic"
         return f"{self.kind}:{self.k}"
 
 
@@ -103,6 +114,10 @@ class Plan:
     @property
     def uses_kdtree(self) -> bool:
         return any(s.kind == "kdtree" for s in self.stages)
+
+    @property
+    def uses_analytic(self) -> bool:
+        return any(s.kind == "analytic" for s in self.stages)
 
     @property
     def is_restart(self) -> bool:
@@ -136,6 +151,12 @@ def _stage(text: str, whole: str) -> Stage:
         if parts:
             raise ValueError(f"seeds: strategy 'single' takes no count, got {text!r}")
         return Stage("single")
+    if name == "analytic" and not parts:
+        return Stage("analytic", k=1, parallel=True)
+    if name == "analytic" and parts and re.fullmatch(r"\d+", parts[0]) and \
+            int(parts[0]) > MAX_ANALYTIC_STARTS:
+        raise ValueError(f"seeds: 'analytic:K' takes at most {MAX_ANALYTIC_STARTS} starts, "
+                         f"got {text!r}")
     if not parts or not re.fullmatch(r"\d+", parts[0]):
         raise ValueError(f"seeds: strategy {name!r} needs a whole count, e.g. '{name}:4', got "
                          f"{text!r}")
@@ -154,7 +175,7 @@ def _stage(text: str, whole: str) -> Stage:
         return Stage("kdtree", k=n, parallel=extra == ["parallel"])
     if extra:
         raise ValueError(f"seeds: strategy {name!r} takes one count, got {text!r}")
-    return Stage(name, k=n, parallel=name == "parallel")
+    return Stage(name, k=n, parallel=name in ("parallel", "analytic"))
 
 
 def parse_plan(strategy) -> Plan:

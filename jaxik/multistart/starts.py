@@ -1,19 +1,26 @@
 """Starting configurations: random in-limit starts (from a traced ``seed``), seed-bank
-(kd-tree) starts, and the half-way pose of the binary stepwise approach."""
+(kd-tree) starts, closed-form starts of PR2 arms, and the half-way pose of the binary stepwise
+approach."""
 
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..analytic import closed_form as pr2
 from ..chain import Chain
 from ..kdtree import SeedBank, SeedIndex, build_seed_index, chain_key, lookup, seed_bank
 from .. import rotations as rot
 from ..solvers.inputs import check_targets, is_concrete
 
-__all__ = ["random_starts", "kdtree_starts", "default_seed_index", "as_index", "midpose",
-           "midpose_core"]
+__all__ = ["random_starts", "kdtree_starts", "analytic_starts", "default_seed_index", "as_index",
+           "midpose", "midpose_core", "ANALYTIC_GRID"]
+
+#: shoulder-pan angles of the ``analytic`` strategy's grid (evenly across the joint's range)
+ANALYTIC_GRID = 32
 
 
 def nominal_limits(chain: Chain, dtype):
@@ -102,3 +109,43 @@ def midpose(T_a, T_b):
     Ta = check_targets(T_a, "T_a")
     Tb = check_targets(T_b, "T_b")
     return midpose_core(Ta, Tb.astype(Ta.dtype))
+
+
+def analytic_starts(chain: Chain, T, k: int, dtype, q0=None):
+    """``k`` closed-form solutions per target of a PR2 arm chain (:mod:`jaxik.analytic.pr2`)
+    as starts, ``(N, k, dof)`` for end-effector targets ``T (N, 4, 4)``: the in-range branches
+    at :data:`ANALYTIC_GRID` shoulder-pan angles evenly across the joint's range, ordered by
+    the weighted mid-range distance (4.67), best first; slots without an in-range solution get
+    ``q0 (N, dof)`` (default the thesis's ``q_l + 0.3 (q_h - q_l)``). Fixed shapes, pure jax:
+    works under ``jit``. A chain that is not a PR2 arm is a ValueError naming ``chain``."""
+    pr2.check_chain(chain)
+    n_cand = ANALYTIC_GRID * pr2.N_BRANCHES
+    if not 1 <= k <= n_cand:
+        raise ValueError(f"seeds: 'analytic:K' needs 1 <= K <= {n_cand}, got {k}")
+    P = pr2.arm_params(chain, dtype)
+    if q0 is None:
+        lo, hi = nominal_limits(chain, dtype)
+        q0 = jnp.broadcast_to(lo + 0.3 * (hi - lo), (T.shape[0], chain.dof))
+    return _analytic_core(jnp.asarray(T, dtype), jnp.asarray(q0, dtype), P, k=int(k))
+
+
+def _analytic_lane(T, P, k):
+    Tw = pr2.inv_transform(P.base) @ T @ pr2.inv_transform(P.tool)
+    R, p = Tw[:3, :3], Tw[:3, 3]
+    phis = P.lower[0] + (P.upper[0] - P.lower[0]) * (jnp.arange(ANALYTIC_GRID) + 0.5) \
+        / ANALYTIC_GRID
+    q, _, ok = jax.vmap(lambda ph: pr2.ik_single(R, p, ph, P))(phis)
+    w, mid = pr2.midrange_weights_from(P)
+    d = q - mid
+    cost = jnp.where(ok, jnp.sum(w * d * d, -1), jnp.inf).reshape(-1)
+    order = jnp.argsort(cost)[:k]
+    return q.reshape(-1, 7)[order], jnp.isfinite(cost[order])
+
+
+@partial(jax.jit, static_argnames=("k",))
+def _analytic_core(T, q0, P, *, k):
+    ok_t = jnp.all(jnp.isfinite(T), axis=(-2, -1))
+    Tq = jnp.where(ok_t[:, None, None], T, jnp.eye(4, dtype=T.dtype))
+    q, ok = jax.vmap(lambda t: _analytic_lane(t, P, k))(Tq)
+    ok = ok & ok_t[:, None]
+    return jnp.where(ok[..., None], q, q0[:, None, :])

@@ -33,62 +33,23 @@ Free-base joint order (``q (..., 11)``), as the bundled ``pr2_right_arm_free_bas
 from __future__ import annotations
 
 from functools import partial
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import pr2
-from .pr2 import ArmParams, arm_params, ik_branch, permission_set, step_interval
+from ..solvers.inputs import check_targets, orthonormalize
+from .closed_form import (ArmParams, angle_diff, arm_params, check_frame, ik_branch,
+                          midrange_weights_from, wrist_target)
+from .free_base import (FreeBase, free_base_joints, free_base_start, free_descent, free_weights,
+                        world_wrist)
+from .jacobian import jacobian_single
+from .permission import permission_set, step_interval
+from .result import ORRHistory, ORRResult, ORRStatus, nearest, objective_parts, record
 
 __all__ = ["orr", "ORRResult", "ORRHistory", "ORRStatus", "FreeBase", "free_base_start",
            "free_base_joints", "midrange_objective"]
-
-
-class ORRStatus:
-    """Why :func:`orr` stopped (``ORRResult.status``)."""
-
-    CONVERGED = 0        #: the objective fell by less than ``threshold`` in the last step
-    MAX_ITERS = 1        #: ``max_iters`` steps taken
-    NO_DESCENT = 2       #: the clamped step did not lower the objective (a minimum in reach)
-    NO_FEASIBLE_STEP = 3  #: no step inside the limits (even after halving)
-    INVALID_START = 4    #: ``phi0`` has no in-range solution
-
-
-class ORRHistory(NamedTuple):
-    """Per-iteration record: row 0 is the start, row ``i`` iteration ``i``; rows after
-    ``iterations`` are NaN. ``phi (..., M+1[, 5])``, ``q (..., M+1, n)``, ``g (..., M+1)``,
-    ``step (..., M+1[, 5])`` (the step that led to the row; 0 in row 0)."""
-
-    phi: jax.Array
-    q: jax.Array
-    g: jax.Array
-    step: jax.Array
-
-
-class ORRResult(NamedTuple):
-    """Result of :func:`orr`: the final ``phi``, joints ``q``, objective ``g``, the number of
-    steps taken, :class:`ORRStatus` code and the :class:`ORRHistory`."""
-
-    phi: jax.Array
-    q: jax.Array
-    g: jax.Array
-    iterations: jax.Array
-    status: jax.Array
-    history: ORRHistory
-
-
-class FreeBase(NamedTuple):
-    """Free-base geometry: shoulder at ``(b0, y0, h)`` in the base frame, spine height ``h`` in
-    ``[h_lower, h_upper]``, base position within ``+-xy_limit`` (defaults: [MAGIKS] PR2
-    right arm; the left arm has ``y0 = +0.188``)."""
-
-    b0: float = 0.05
-    y0: float = -0.188
-    h_lower: float = 0.80
-    h_upper: float = 1.14
-    xy_limit: float = 10.0
 
 
 def midrange_objective(lower, upper, weights):
@@ -98,29 +59,6 @@ def midrange_objective(lower, upper, weights):
     def g(theta):
         return jnp.sum(weights * (theta - mid) ** 2)
     return g
-
-
-# ---------------------------------------------------------------------- helpers
-def _angle_diff(a, b, limited):
-    d = a - b
-    return jnp.where(limited, d, d - 2 * np.pi * jnp.round(d / (2 * np.pi)))
-
-
-def _nearest(qs, ok, q_ref, limited):
-    d = _angle_diff(qs, q_ref[None], limited)
-    cost = jnp.where(ok, jnp.sum(d * d, -1), jnp.inf)
-    i = jnp.argmin(cost)
-    return qs[i], i, jnp.any(ok)
-
-
-def _objective_parts(g, q):
-    return g(q), jax.grad(g)(q), jax.hessian(g)(q)
-
-
-def _rot_z(t):
-    c, s = jnp.cos(t), jnp.sin(t)
-    z, o = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
 
 
 # ---------------------------------------------------------------------- fixed base
@@ -135,9 +73,9 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
 
     qs, _, ok = solve_all(phi0)
     w, mid = midrange_weights_from(P)
-    d = _angle_diff(qs, mid[None], lim)
+    d = angle_diff(qs, mid[None], lim)
     mid_cost = jnp.where(ok, jnp.sum(w * d * d, -1), jnp.inf)
-    q_near, b_near, _ = _nearest(qs, ok, q_ref, lim)
+    q_near, b_near, _ = nearest(qs, ok, q_ref, lim)
     b0 = jnp.where(has_ref, b_near, jnp.argmin(mid_cost))
     q0 = qs[b0]
     start_ok = jnp.any(ok)
@@ -151,7 +89,7 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
     ms = jnp.broadcast_to(max_step, (7,))
 
     def jac(q):
-        return pr2._jacobian_single(R, p, q, P)
+        return jacobian_single(R, p, q, P)
 
     def h_of_phi(phi, branch):
         return g(ik_branch(R, p, phi, branch, P)[0])
@@ -159,7 +97,7 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
     def body(s):
         phi, q, gv, branch, it, done, status, hist = s
         J = jac(q)
-        gv_, grad, H = _objective_parts(g, q)
+        gv_, grad, H = objective_parts(g, q)
         slope = jnp.dot(J, grad)
         curv = J @ H @ J
         if method == "newton":
@@ -181,8 +119,8 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
 
         def trial(st):
             qs_t, _, ok_t = solve_all(phi + st)
-            qn, bn, found = _nearest(qs_t, ok_t, q, lim)
-            found = found & jnp.all(jnp.abs(_angle_diff(qn, q, lim)) <= ms * (1 + 1e-9))
+            qn, bn, found = nearest(qs_t, ok_t, q, lim)
+            found = found & jnp.all(jnp.abs(angle_diff(qn, q, lim)) <= ms * (1 + 1e-9))
             return qn, bn, found
 
         qn_all, bn_all, found_all = jax.vmap(trial)(steps)
@@ -203,9 +141,7 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
                                                    ORRStatus.MAX_ITERS)))
         stop = ~accept | (red < threshold) | (it1 >= M)
         n_taken = jnp.where(accept, it1, it)
-        hist = jax.tree_util.tree_map(
-            lambda hcol, v: jnp.where(accept, hcol.at[it1].set(v), hcol), hist,
-            ORRHistory(phi=phi_n, q=q_n, g=g_n, step=st))
+        hist = record(hist, accept, it1, ORRHistory(phi=phi_n, q=q_n, g=g_n, step=st))
         return (phi_n, q_n, g_n, b_n, n_taken, stop, new_status.astype(jnp.int32), hist)
 
     def cond(s):
@@ -218,158 +154,6 @@ def _fixed_single(R, p, phi0, q_ref, has_ref, pbounds, P: ArmParams, g, k, thres
     return ORRResult(phi=phi, q=q, g=gv, iterations=it, status=status, history=hist)
 
 
-def midrange_weights_from(P: ArmParams):
-    span = P.upper - P.lower
-    ok = P.limited & jnp.isfinite(span) & (span > 0)
-    w = jnp.where(ok, 1.0 / jnp.where(ok, span, 1.0) ** 2, 0.0)
-    mid = jnp.where(jnp.isfinite(P.lower + P.upper), 0.5 * (P.lower + P.upper), 0.0)
-    return w, mid
-
-
-# ---------------------------------------------------------------------- free base
-def free_base_joints(phi, R_w, p_w, branch, P: ArmParams, fb: FreeBase):
-    """The 11 joints ``(base_x, base_y, base_rotation, torso_lift, arm (7))`` of the
-    free-base closed form at ``phi = (theta0, r, p_z, psi, tau)`` for the wrist pose
-    ``(R_w, p_w)`` in the world frame, on arm branch ``branch``: ``(q (11,), exists,
-    in_range)`` (single problem; differentiable in ``phi``)."""
-    t0, r, pz, psi, tau = phi[0], phi[1], phi[2], phi[3], phi[4]
-    p = jnp.stack([r * jnp.sin(psi), r * jnp.cos(psi), pz])
-    Rz = _rot_z(tau)
-    R_rel = Rz.T @ R_w
-    shoulder = p_w - Rz @ p
-    off = Rz @ jnp.stack([jnp.asarray(fb.b0, p.dtype), jnp.asarray(fb.y0, p.dtype),
-                          jnp.zeros((), p.dtype)])
-    xy = shoulder[:2] - off[:2]
-    h = shoulder[2]
-    qa, ex, inr = ik_branch(R_rel, p, t0, branch, P)
-    q = jnp.concatenate([xy, tau[None], h[None], qa])
-    base_ok = (jnp.abs(xy) <= fb.xy_limit).all() & (h >= fb.h_lower - pr2.LIMIT_TOL) & \
-        (h <= fb.h_upper + pr2.LIMIT_TOL)
-    return q, ex, inr & base_ok & (r > 0)
-
-
-def _free_limits(P: ArmParams, fb: FreeBase, dt):
-    lo = jnp.concatenate([jnp.asarray([-fb.xy_limit, -fb.xy_limit, -np.pi, fb.h_lower], dt),
-                          P.lower])
-    hi = jnp.concatenate([jnp.asarray([fb.xy_limit, fb.xy_limit, np.pi, fb.h_upper], dt),
-                          P.upper])
-    lim = jnp.concatenate([jnp.asarray([True, True, False, True]), P.limited])
-    return lo, hi, lim
-
-
-def _free_single(R_w, p_w, phi0, q_ref, has_ref, P: ArmParams, fb: FreeBase, g, k, threshold,
-                 max_step, *, max_iters, backtracks):
-    dt = p_w.dtype
-    lo_f, hi_f, lim_f = _free_limits(P, fb, dt)
-    branches = jnp.arange(8)
-
-    def solve_all(phi):
-        return jax.vmap(lambda b: free_base_joints(phi, R_w, p_w, b, P, fb))(branches)
-
-    qs, _, ok = solve_all(phi0)
-    _, b_near, _ = _nearest(qs[:, 4:], ok, q_ref, P.limited)
-    gs = jnp.where(ok, jax.vmap(g)(qs), jnp.inf)
-    b0 = jnp.where(has_ref, b_near, jnp.argmin(gs))
-    q0 = qs[b0]
-    start_ok = jnp.any(ok)
-    g0 = g(q0)
-    M = max_iters
-    nan = jnp.asarray(jnp.nan, dt)
-    hist = ORRHistory(phi=jnp.full((M + 1, 5), nan).at[0].set(phi0),
-                      q=jnp.full((M + 1, 11), nan).at[0].set(q0),
-                      g=jnp.full((M + 1,), nan).at[0].set(g0),
-                      step=jnp.full((M + 1, 5), nan).at[0].set(0.0))
-    ms = jnp.broadcast_to(max_step, (11,))
-
-    def body(s):
-        phi, q, gv, branch, it, done, status, hist = s
-        J = jax.jacfwd(lambda f: free_base_joints(f, R_w, p_w, branch, P, fb)[0])(phi)
-        grad = jax.grad(g)(q)
-        H = jax.hessian(g)(q)
-        direction = -(J.T @ grad)                  # dphi = eta * direction
-        v = J @ (J.T @ grad)                       # d theta = -eta v
-        eta_star = jnp.dot(v, grad) / (v @ H @ v)  # (4.74)
-        eta_star = jnp.where(jnp.isfinite(eta_star) & (eta_star > 0), eta_star, 0.0)
-        lo, hi = step_interval(q, -v, lo_f, hi_f, lim_f, max_step=ms)
-        hi = jnp.maximum(hi, 0.0)
-        eta = jnp.where(eta_star <= hi, eta_star, k * hi)
-        etas = eta * 0.5 ** jnp.arange(backtracks + 1, dtype=dt)
-
-        def trial(e):
-            qs_t, _, ok_t = solve_all(phi + e * direction)
-            qn, bn, found = _nearest(qs_t, ok_t, q, lim_f)
-            found = found & jnp.all(jnp.abs(_angle_diff(qn, q, lim_f)) <= ms * (1 + 1e-9))
-            return qn, bn, found
-
-        qn_all, bn_all, found_all = jax.vmap(trial)(etas)
-        j = jnp.argmax(found_all)
-        found = found_all[j] & (eta > 0)
-        qn, bn, st = qn_all[j], bn_all[j], etas[j] * direction
-        gn = g(qn)
-        accept = found & (gn < gv)
-        red = gv - gn
-        it1 = it + 1
-        phi_n = jnp.where(accept, phi + st, phi)
-        q_n = jnp.where(accept, qn, q)
-        g_n = jnp.where(accept, gn, gv)
-        b_n = jnp.where(accept, bn, branch)
-        new_status = jnp.where(~found, ORRStatus.NO_FEASIBLE_STEP,
-                               jnp.where(~accept, ORRStatus.NO_DESCENT,
-                                         jnp.where(red < threshold, ORRStatus.CONVERGED,
-                                                   ORRStatus.MAX_ITERS)))
-        stop = ~accept | (red < threshold) | (it1 >= M)
-        n_taken = jnp.where(accept, it1, it)
-        hist = jax.tree_util.tree_map(
-            lambda hcol, val: jnp.where(accept, hcol.at[it1].set(val), hcol), hist,
-            ORRHistory(phi=phi_n, q=q_n, g=g_n, step=st))
-        return (phi_n, q_n, g_n, b_n, n_taken, stop, new_status.astype(jnp.int32), hist)
-
-    init = (phi0, q0, g0, b0, jnp.int32(0), ~start_ok | (M == 0),
-            jnp.where(start_ok, ORRStatus.MAX_ITERS, ORRStatus.INVALID_START).astype(jnp.int32),
-            hist)
-    phi, q, gv, _, it, _, status, hist = jax.lax.while_loop(lambda s: ~s[5], body, init)
-    return ORRResult(phi=phi, q=q, g=gv, iterations=it, status=status, history=hist)
-
-
-def _free_weights(P: ArmParams, fb: FreeBase, dt):
-    w, mid = midrange_weights_from(P)
-    span = fb.h_upper - fb.h_lower
-    wf = jnp.concatenate([jnp.asarray([0.0, 0.0, 0.0, 1.0 / span ** 2], dt), w])
-    mf = jnp.concatenate([jnp.asarray([0.0, 0.0, 0.0, 0.5 * (fb.h_lower + fb.h_upper)], dt), mid])
-    return wf, mf
-
-
-def _world_wrist(T, P: ArmParams, frame):
-    """Free base: ``frame="gripper"`` (default) -> the wrist in the world frame."""
-    if frame == "gripper":
-        T = T @ pr2._inv_T(P.tool)
-    return T
-
-
-def free_base_start(T, q_arm, tau, *, chain=None, base: FreeBase | None = None,
-                    frame: str = "gripper"):
-    """A start ``phi0 = (theta0, r, p_z, psi, tau) (..., 5)`` for the free-base mode (4.2.5
-    steps 2-7): the arm posture ``q_arm (..., 7)`` gives ``theta0`` and the wrist's
-    cylindrical coordinates relative to the shoulder; ``p_z`` is moved (if needed) so that the
-    spine height ``h = z_wrist - p_z`` lies in its range (4.75); ``tau`` the base rotation."""
-    fb = FreeBase() if base is None else base
-    pr2._check_frame(frame)
-    T = jnp.asarray(pr2.check_targets(T, "T"))
-    P = arm_params(chain, T.dtype)
-    q_arm = jnp.asarray(q_arm, T.dtype)
-    if q_arm.shape[-1:] != (7,):
-        raise ValueError(f"q_arm must have shape (..., 7), got {q_arm.shape}")
-    Tw = _world_wrist(T, P, frame)
-    p = pr2.wrist_position(q_arm, P.a0, P.d2, P.d4)
-    zw = Tw[..., 2, 3]
-    h = jnp.clip(zw - p[..., 2], fb.h_lower, fb.h_upper)
-    pz = zw - h
-    r = jnp.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2)
-    psi = jnp.arctan2(p[..., 0], p[..., 1])
-    tau = jnp.asarray(tau, T.dtype)
-    return jnp.stack(jnp.broadcast_arrays(q_arm[..., 0], r, pz, psi, tau), -1)
-
-
 # ---------------------------------------------------------------------- entry point
 @partial(jax.jit, static_argnames=("mode", "objective", "method", "max_iters", "backtracks",
                                    "fb"))
@@ -380,7 +164,7 @@ def _orr_core(R, p, phi0, q_ref, has_ref, pbounds, P, k, threshold, max_step, *,
     if mode == "fixed":
         if objective is None:
             w, mid = midrange_weights_from(P)
-            g = lambda th: jnp.sum(w * _angle_diff(th, mid, P.limited) ** 2)  # noqa: E731
+            g = lambda th: jnp.sum(w * angle_diff(th, mid, P.limited) ** 2)  # noqa: E731
         else:
             g = objective
         fn = lambda a, b, c, d, e, f: _fixed_single(  # noqa: E731
@@ -388,12 +172,12 @@ def _orr_core(R, p, phi0, q_ref, has_ref, pbounds, P, k, threshold, max_step, *,
             backtracks=backtracks)
         return jax.vmap(fn)(R, p, phi0, q_ref, has_ref, pbounds)
     if objective is None:
-        w, mid = _free_weights(P, fb, dt)
+        w, mid = free_weights(P, fb, dt)
         lim = jnp.concatenate([jnp.asarray([True, True, False, True]), P.limited])
-        g = lambda th: jnp.sum(w * _angle_diff(th, mid, lim) ** 2)  # noqa: E731
+        g = lambda th: jnp.sum(w * angle_diff(th, mid, lim) ** 2)  # noqa: E731
     else:
         g = objective
-    fn = lambda a, b, c, d, e: _free_single(  # noqa: E731
+    fn = lambda a, b, c, d, e: free_descent(  # noqa: E731
         a, b, c, d, e, P, fb, g, k, threshold, ms, max_iters=max_iters, backtracks=backtracks)
     return jax.vmap(fn)(R, p, phi0, q_ref, has_ref)
 
@@ -444,17 +228,17 @@ def orr(T, phi0, *, chain=None, mode: str = "fixed", objective: Callable | None 
     dt_step = _check_pos(dt, "dt")
     fb = FreeBase() if base is None else base
     if not isinstance(fb, FreeBase):
-        raise ValueError(f"base must be a jaxik.analytic.orr.FreeBase, got {base!r}")
+        raise ValueError(f"base must be a jaxik.analytic.pr2.FreeBase, got {base!r}")
     frame = ("wrist" if mode == "fixed" else "gripper") if frame is None else frame
-    pr2._check_frame(frame)
+    check_frame(frame)
     n = 7 if mode == "fixed" else 11
     if mode == "fixed":
-        R, p = pr2.wrist_target(T, chain=chain, frame=frame)
+        R, p = wrist_target(T, chain=chain, frame=frame)
     else:
-        Tj = jnp.asarray(pr2.check_targets(T, "T"))
+        Tj = jnp.asarray(check_targets(T, "T"))
         P0 = arm_params(chain, Tj.dtype)
-        Tw = _world_wrist(Tj, P0, frame)
-        R, p = pr2.orthonormalize(Tw[..., :3, :3]), Tw[..., :3, 3]
+        Tw = world_wrist(Tj, P0, frame)
+        R, p = orthonormalize(Tw[..., :3, :3]), Tw[..., :3, 3]
     P = arm_params(chain, p.dtype)
     phi0 = jnp.asarray(phi0)
     if not (jnp.issubdtype(phi0.dtype, jnp.floating) or jnp.issubdtype(phi0.dtype, jnp.integer)):

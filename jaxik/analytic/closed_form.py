@@ -1,0 +1,378 @@
+"""Closed-form inverse kinematics of the PR2 arm with the shoulder-pan angle as redundant
+parameter (thesis 4.2.2) and the choice among its branches.
+
+Every function is pure jax, batched over leading axes of the target poses ``T (..., 4, 4)`` and
+of ``phi (...)`` (broadcast against each other) and usable under ``jit`` and ``vmap``. The arm
+model comes from ``chain`` (default :func:`jaxik.load_robot("pr2_right_arm")`): its DH lengths
+``a0``, ``d2``, ``d4``, its joint limits (the range each returned angle is mapped into and the
+in-range test), its base and tool. Left and right arms share the closed form; only their limits
+differ.
+
+Frames. ``frame="wrist"`` (default): ``T`` is the pose of the wrist frame (DH frame 7, the
+intersection of the last three axes) relative to the arm base (the shoulder-pan frame), as the
+thesis gives its Table 6.5 target. ``frame="gripper"``: ``T`` is the end-effector pose in the
+chain's world frame (what :func:`jaxik.fk` returns); the wrist follows from the chain's base and
+tool, ``T_W = base^-1 T tool^-1`` (eq. 4.23 for the tool ``Trans_z(d7)``).
+
+Branches. For one ``phi = theta0`` there are up to eight solutions: ``theta3 = +-acos c3``
+(4.36), ``theta2 in {asin s2, pi - asin s2}`` (4.40), ``theta1`` unique (4.42), ``theta5 =
++-acos M33`` with ``theta4``, ``theta6`` following (4.43-4.46, with the corrected sign of
+4.46). Branch ``k`` uses bit 0 for the sign of ``theta3``, bit 1 for the ``theta2`` choice and
+bit 2 for the sign of ``theta5``. Every angle is returned in the chain's range when a turn of
+``2 pi`` puts it there, else in ``(-pi, pi]``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import REVOLUTE, Chain
+from ..solvers.inputs import check_targets, is_concrete, orthonormalize
+
+__all__ = ["ik", "ik_branch", "ik_single", "fk_wrist", "wrist_position", "nearest_branch",
+           "midrange_branch", "midrange_weights", "midrange_weights_from", "angle_diff",
+           "arm_params", "ArmParams", "wrist_target", "check_chain", "check_frame",
+           "inv_transform", "N_BRANCHES", "BRANCH_SIGNS", "LIMIT_TOL"]
+
+#: number of closed-form branches for one ``phi``
+N_BRANCHES = 8
+#: sign choices of branch ``k``: (theta3 sign, theta2 choice (+1: asin, -1: pi - asin),
+#: theta5 sign)
+BRANCH_SIGNS = np.array([[1 - 2 * ((k >> b) & 1) for b in range(3)] for k in range(8)],
+                        dtype=np.int32)
+#: tolerance (rad) of the in-range test at a joint limit
+LIMIT_TOL = 1e-9
+#: DH twist angles of the PR2 arm (Table 4.1), degrees
+_ALPHAS = (-90.0, 90.0, -90.0, 90.0, -90.0, 90.0, 0.0)
+_EPS = 1e-12
+
+
+# ---------------------------------------------------------------------- the arm model
+class ArmParams(NamedTuple):
+    """The numbers the closed form needs, as arrays (``a0``, ``d2``, ``d4`` in metres,
+    ``lower``/``upper`` in radians, ``limited`` a boolean mask, ``base``/``tool`` 4x4)."""
+
+    a0: jax.Array
+    d2: jax.Array
+    d4: jax.Array
+    lower: jax.Array
+    upper: jax.Array
+    limited: jax.Array
+    base: jax.Array
+    tool: jax.Array
+
+
+@functools.lru_cache(maxsize=8)
+def _default_chain(name: str = "pr2_right_arm") -> Chain:
+    from ..robots import load_robot
+
+    return load_robot(name)
+
+
+def _rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def check_chain(chain) -> Chain:
+    """``chain`` (None: the bundled ``pr2_right_arm``) checked to be a PR2 arm: 7 revolute
+    joints in series with the DH structure of Table 4.1 (twists -90, 90, -90, 90, -90, 90, 0
+    degrees, ``a0``, ``d2``, ``d4`` the only non-zero lengths; the values of those lengths are
+    free). The values are checked when they are concrete; a ValueError names ``chain``."""
+    if chain is None:
+        return _default_chain()
+    if not isinstance(chain, Chain):
+        raise ValueError(f"chain must be a jaxik.Chain (a PR2 arm), got {type(chain).__name__}")
+    if chain.n_rows != 7 or chain.dof != 7 or any(k != REVOLUTE for k in chain.kinds) \
+            or not chain.is_serial or chain.n_ee < 1:
+        raise ValueError(f"chain must be a PR2 arm (7 revolute joints in series), got {chain!r}")
+    if is_concrete(chain.pre, chain.post):
+        pre = np.asarray(chain.pre, np.float64)
+        post = np.asarray(chain.post, np.float64)
+        bad = []
+        for i, al in enumerate(_ALPHAS):
+            if np.abs(pre[i] - np.eye(4)).max() > 1e-9:
+                bad.append(f"row {i} has a fixed transform before the joint")
+                continue
+            if np.abs(post[i][:3, :3] - _rot_x(np.deg2rad(al))).max() > 1e-9:
+                bad.append(f"row {i} twist is not {al:g} deg (or a theta offset is not 0)")
+            t = post[i][:3, 3]
+            want_a, want_d = i == 0, i in (2, 4)
+            if abs(t[1]) > 1e-12 or (not want_a and abs(t[0]) > 1e-12) or \
+                    (not want_d and abs(t[2]) > 1e-12):
+                bad.append(f"row {i} has lengths {t.tolist()}")
+        if not bad:
+            a0, d2, d4 = post[0][0, 3], post[2][2, 3], post[4][2, 3]
+            if not (a0 > 0 and d2 > 0 and d4 > 0):
+                bad.append(f"lengths a0={a0}, d2={d2}, d4={d4} must be positive")
+        if bad:
+            raise ValueError(f"chain {chain.name!r} is not a PR2 arm (Table 4.1 DH structure): "
+                             + "; ".join(bad))
+    return chain
+
+
+def arm_params(chain, dtype=None) -> ArmParams:
+    """The closed form's numbers of a PR2 arm ``chain`` (see :func:`check_chain`)."""
+    chain = check_chain(chain)
+    dtype = dtype or jnp.result_type(float)
+    post = jnp.asarray(chain.post, dtype)
+    return ArmParams(a0=post[0, 0, 3], d2=post[2, 2, 3], d4=post[4, 2, 3],
+                     lower=jnp.asarray(chain.lower, dtype), upper=jnp.asarray(chain.upper, dtype),
+                     limited=jnp.asarray(chain.limited, bool),
+                     base=jnp.asarray(chain.base, dtype), tool=jnp.asarray(chain.tools[0], dtype))
+
+
+def inv_transform(T):
+    """Inverse of rigid transforms ``T (..., 4, 4)``."""
+    R = jnp.swapaxes(T[..., :3, :3], -1, -2)
+    p = -jnp.einsum("...ij,...j->...i", R, T[..., :3, 3])
+    top = jnp.concatenate([R, p[..., None]], -1)
+    bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], T.dtype), T.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], -2)
+
+
+def check_frame(frame):
+    if frame not in ("wrist", "gripper"):
+        raise ValueError(f"frame must be 'wrist' or 'gripper', got {frame!r}")
+
+
+def wrist_target(T, *, chain=None, frame: str = "wrist"):
+    """Validated targets -> (R_W (..., 3, 3), p_W (..., 3)): the wrist pose relative to the arm
+    base (``frame="gripper"``: ``base^-1 T tool^-1``, eq. 4.23). ``R`` is replaced by the
+    nearest rotation (the check allows :data:`jaxik.solvers.inputs.ORTHONORMAL_TOL`)."""
+    check_frame(frame)
+    T = jnp.asarray(check_targets(T, "T"))
+    if not jnp.issubdtype(T.dtype, jnp.floating):
+        T = T.astype(jnp.result_type(float))
+    if frame == "gripper":
+        P = arm_params(chain, T.dtype)
+        T = inv_transform(P.base) @ T @ inv_transform(P.tool)
+    return orthonormalize(T[..., :3, :3]), T[..., :3, 3]
+
+
+# ---------------------------------------------------------------------- forward kinematics
+def _dh_rot(theta, alpha_deg):
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    ca, sa = np.cos(np.deg2rad(alpha_deg)), np.sin(np.deg2rad(alpha_deg))
+    ca, sa = round(ca), round(sa)
+    z, o = jnp.zeros_like(c), jnp.ones_like(c)
+    return jnp.stack([jnp.stack([c, -s * ca, s * sa], -1),
+                      jnp.stack([s, c * ca, -c * sa], -1),
+                      jnp.stack([z, sa * o, ca * o], -1)], -2)
+
+
+def wrist_position(q, a0, d2, d4):
+    """Wrist position relative to the arm base, eqs. (4.28)-(4.30) (the spec's verified form;
+    the printed 4.30 is garbled): only ``q[..., :4]`` matter."""
+    c0, s0 = jnp.cos(q[..., 0]), jnp.sin(q[..., 0])
+    c1, s1 = jnp.cos(q[..., 1]), jnp.sin(q[..., 1])
+    c2, s2 = jnp.cos(q[..., 2]), jnp.sin(q[..., 2])
+    c3, s3 = jnp.cos(q[..., 3]), jnp.sin(q[..., 3])
+    px = c0 * a0 + c0 * s1 * d2 + (c3 * c0 * s1 + c2 * c1 * c0 * s3 - s3 * s2 * s0) * d4
+    py = s0 * a0 + s1 * s0 * d2 + (c3 * s1 * s0 + c0 * s3 * s2 + c2 * c1 * s3 * s0) * d4
+    pz = c1 * d2 + (c3 * c1 - c2 * s3 * s1) * d4
+    return jnp.stack([px, py, pz], -1)
+
+
+def _rot_0k(q, k):
+    R = _dh_rot(q[..., 0], _ALPHAS[0])
+    for i in range(1, k):
+        R = R @ _dh_rot(q[..., i], _ALPHAS[i])
+    return R
+
+
+def fk_wrist(q, *, chain=None):
+    """Wrist pose relative to the arm base (DH frame 7) of ``q (..., 7)``: ``(..., 4, 4)``."""
+    P = arm_params(chain, jnp.result_type(q, float))
+    q = jnp.asarray(q, P.a0.dtype)
+    if q.shape[-1:] != (7,):
+        raise ValueError(f"q must have shape (..., 7), got {q.shape}")
+    return _fk_wrist(q, P)
+
+
+@jax.jit
+def _fk_wrist(q, P: ArmParams):
+    R = _rot_0k(q, 7)
+    p = wrist_position(q, P.a0, P.d2, P.d4)
+    top = jnp.concatenate([R, p[..., None]], -1)
+    bottom = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], R.dtype), R.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], -2)
+
+
+# ---------------------------------------------------------------------- closed form
+def _safe_acos(x, ok):
+    xs = jnp.where(ok, jnp.clip(x, -1.0, 1.0), 0.0)
+    return jnp.arccos(xs)
+
+
+def _safe_asin(x, ok):
+    xs = jnp.where(ok, jnp.clip(x, -1.0, 1.0), 0.0)
+    return jnp.arcsin(xs)
+
+
+def _to_range(q, lo, hi, limited):
+    """Each angle moved by whole turns into ``[lo, hi]`` when possible, else into
+    ``(-pi, pi]``; returns (q, in_range)."""
+    two_pi = 2 * np.pi
+    k = jnp.ceil((lo - LIMIT_TOL - q) / two_pi)
+    qs = q + two_pi * k
+    inside = qs <= hi + LIMIT_TOL
+    wrapped = q - two_pi * jnp.floor((q + np.pi) / two_pi)
+    wrapped = jnp.where(wrapped <= -np.pi, wrapped + two_pi, wrapped)
+    out = jnp.where(inside, qs, wrapped)
+    ok = inside | ~limited
+    return out, jnp.all(ok, -1)
+
+
+def _branch_core(R, p, phi, signs, a0, d2, d4):
+    """One branch (``signs`` = (sign theta3, theta2 choice, sign theta5)) of the closed form
+    for the wrist pose (R, p) at ``phi``: raw angles (7,) and whether the branch exists."""
+    px, py, pz = p[0], p[1], p[2]
+    r = jnp.sqrt(px * px + py * py)
+    psi = jnp.arctan2(px, py)                                   # (4.37)
+    rho2 = px * px + py * py + pz * pz
+    l2 = d2 * d2 + d4 * d4 - a0 * a0
+    c3 = ((rho2 - l2) / 2 - a0 * r * jnp.sin(phi + psi)) / (d2 * d4)    # (4.36)
+    ok3 = jnp.abs(c3) <= 1 + 1e-10
+    t3 = signs[0] * _safe_acos(c3, ok3)
+    s3, c3 = jnp.sin(t3), jnp.cos(t3)
+    ok_s3 = jnp.abs(s3) > _EPS
+    s3_safe = jnp.where(ok_s3, s3, 1.0)
+    s2 = r * jnp.cos(phi + psi) / (d4 * s3_safe)                 # (4.40)
+    ok2 = ok3 & ok_s3 & (jnp.abs(s2) <= 1 + 1e-10)
+    a2 = _safe_asin(s2, ok2)
+    t2 = jnp.where(signs[1] > 0, a2, np.pi - a2)
+    c2 = jnp.cos(t2)
+    c0, s0 = jnp.cos(phi), jnp.sin(phi)
+    u3 = c2 * s3 * d4
+    u4 = d2 + c3 * d4
+    p1x = c0 * px + s0 * py - a0
+    p1y = -pz
+    t1 = jnp.arctan2(u4 * p1x + u3 * p1y, u3 * p1x - u4 * p1y)  # (4.42)
+    q4 = jnp.stack([phi, t1, t2, t3])
+    R04 = _rot_0k(q4, 4)
+    M = R04.T @ R                                                # (4.43)
+    ok5 = jnp.abs(M[2, 2]) < 1 - 1e-14
+    t5 = signs[2] * _safe_acos(M[2, 2], ok5)                     # (4.44)
+    sg = jnp.where(signs[2] > 0, 1.0, -1.0)
+    t4 = jnp.arctan2(sg * M[1, 2], sg * M[0, 2])                 # (4.45)
+    t6 = jnp.arctan2(sg * M[2, 1], -sg * M[2, 0])                # (4.46), corrected sign
+    q = jnp.stack([phi, t1, t2, t3, t4, t5, t6])
+    # the position equations hold by construction where the branch exists; check them anyway
+    # (guards the clipping at |c3| = 1 and |s2| = 1)
+    perr = jnp.max(jnp.abs(wrist_position(q, a0, d2, d4) - p))
+    exists = ok2 & ok5 & (perr <= 1e-7 * (1 + d2 + d4))
+    return q, exists
+
+
+def ik_branch(R, p, phi, branch, params: ArmParams):
+    """Branch ``branch`` (an integer 0..7, may be traced) of one problem: ``(q (7,) in the
+    chain's ranges, exists, in_range)``. Differentiable in ``R``, ``p`` and ``phi`` where the
+    branch exists (no NaN gradients elsewhere)."""
+    signs = jnp.asarray(BRANCH_SIGNS, p.dtype)[branch]
+    q, ex = _branch_core(R, p, phi, signs, params.a0, params.d2, params.d4)
+    q, inr = _to_range(q, params.lower, params.upper, params.limited)
+    return q, ex, ex & inr
+
+
+def ik_single(R, p, phi, params: ArmParams):
+    """All eight branches of one problem: ``(q (8, 7), exists (8,), valid (8,))`` (no input
+    checks; ``valid`` = exists and in range)."""
+    signs = jnp.asarray(BRANCH_SIGNS, p.dtype)
+    q, ex = jax.vmap(lambda s: _branch_core(R, p, phi, s, params.a0, params.d2, params.d4))(signs)
+    q, inr = _to_range(q, params.lower, params.upper, params.limited)
+    return q, ex, ex & inr
+
+
+def _broadcast(R, p, phi):
+    phi = jnp.asarray(phi)
+    if phi.dtype == object or not (jnp.issubdtype(phi.dtype, jnp.floating)
+                                   or jnp.issubdtype(phi.dtype, jnp.integer)):
+        raise ValueError(f"phi must be an array of real numbers, got dtype {phi.dtype}")
+    phi = phi.astype(p.dtype)
+    try:
+        lead = jnp.broadcast_shapes(p.shape[:-1], phi.shape)
+    except ValueError:
+        raise ValueError(f"phi of shape {phi.shape} does not broadcast against the targets' "
+                         f"batch shape {p.shape[:-1]}") from None
+    R = jnp.broadcast_to(R, lead + (3, 3)).reshape(-1, 3, 3)
+    p = jnp.broadcast_to(p, lead + (3,)).reshape(-1, 3)
+    phi = jnp.broadcast_to(phi, lead).reshape(-1)
+    return R, p, phi, lead
+
+
+def ik(T, phi, *, chain=None, frame: str = "wrist", check_limits: bool = True):
+    """All closed-form solutions of the PR2 arm for wrist poses ``T (..., 4, 4)`` at shoulder
+    pan angles ``phi (...)`` (radians; broadcast against the targets), thesis 4.2.2.
+
+    Returns ``(q (..., 8, 7), valid (..., 8))``: the eight branches (see the module doc) and
+    whether each one exists and, with ``check_limits`` (default), lies inside the chain's
+    joint limits (its unlimited joints excepted; :data:`LIMIT_TOL` at a limit). A branch that
+    does not exist holds finite but meaningless angles. Every valid branch reproduces the
+    target to rounding (the position equations are also re-checked)."""
+    R, p = wrist_target(T, chain=chain, frame=frame)
+    P = arm_params(chain, p.dtype)
+    R, p, phi, lead = _broadcast(R, p, phi)
+    q, ex, inr = _ik_batch(R, p, phi, P)
+    valid = inr if check_limits else ex
+    return q.reshape(lead + (8, 7)), valid.reshape(lead + (8,))
+
+
+@jax.jit
+def _ik_batch(R, p, phi, P: ArmParams):
+    """:func:`ik` on flat batches ``R (N, 3, 3)``, ``p (N, 3)``, ``phi (N,)``."""
+    return jax.vmap(lambda a, b, c: ik_single(a, b, c, P))(R, p, phi)
+
+
+# ---------------------------------------------------------------------- branch selection
+def angle_diff(a, b, limited):
+    """``a - b``, for unlimited joints (``limited`` False) wrapped into ``[-pi, pi]``."""
+    d = a - b
+    wrapped = d - 2 * np.pi * jnp.round(d / (2 * np.pi))
+    return jnp.where(limited, d, wrapped)
+
+
+def nearest_branch(q, valid, q_ref, *, weights=None, chain=None):
+    """The valid branch nearest ``q_ref (..., 7)``: ``(q (..., 7), index (...), found (...))``
+    from :func:`ik`'s ``q (..., 8, 7)`` / ``valid (..., 8)``; distance
+    ``sum_i w_i d_i^2`` (default weights 1; unlimited joints by their wrapped difference).
+    Where no branch is valid, ``found`` is False and branch 0 is returned."""
+    P = arm_params(chain, jnp.result_type(q))
+    w = jnp.ones(7, q.dtype) if weights is None else jnp.asarray(weights, q.dtype)
+    d = angle_diff(q, jnp.asarray(q_ref, q.dtype)[..., None, :], P.limited)
+    cost = jnp.where(valid, jnp.sum(w * d * d, -1), jnp.inf)
+    idx = jnp.argmin(cost, -1)
+    out = jnp.take_along_axis(q, idx[..., None, None], -2)[..., 0, :]
+    return out, idx, jnp.any(valid, -1)
+
+
+def midrange_weights_from(P: ArmParams):
+    """Weights of the thesis's mid-range objective (4.67): ``(hi - lo)^-2`` for limited
+    joints, 0 for unlimited ones; and the mid-range ``theta_m`` (0 for unbounded joints)."""
+    span = P.upper - P.lower
+    ok = P.limited & jnp.isfinite(span) & (span > 0)
+    w = jnp.where(ok, 1.0 / jnp.where(ok, span, 1.0) ** 2, 0.0)
+    mid = jnp.where(jnp.isfinite(P.lower + P.upper), 0.5 * (P.lower + P.upper), 0.0)
+    return w, mid
+
+
+def midrange_weights(chain=None, dtype=None):
+    """``(w (7,), theta_m (7,))`` of the mid-range objective (4.67) for ``chain``."""
+    return midrange_weights_from(arm_params(chain, dtype))
+
+
+def midrange_branch(q, valid, *, chain=None):
+    """The valid branch with the smallest weighted mid-range distance (4.67, the [MAGIKS]
+    choice): ``(q (..., 7), index (...), found (...))``."""
+    w, mid = midrange_weights(chain, jnp.result_type(q))
+    P = arm_params(chain, jnp.result_type(q))
+    d = angle_diff(q, mid, P.limited)
+    cost = jnp.where(valid, jnp.sum(w * d * d, -1), jnp.inf)
+    idx = jnp.argmin(cost, -1)
+    out = jnp.take_along_axis(q, idx[..., None, None], -2)[..., 0, :]
+    return out, idx, jnp.any(valid, -1)
