@@ -24,6 +24,7 @@ mesh, :func:`solve_batch_on_devices` one program per device (once per process an
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -40,7 +41,10 @@ from .solvers.inputs import check_targets, is_concrete
 from .solvers.result import IKResult
 
 __all__ = ["solve_sharded", "solve_batch_on_devices", "is_sharded", "initialize",
-           "process_share", "process_index", "process_count"]
+           "process_share", "process_index", "process_count", "TRACE_COUNT"]
+
+#: incremented each time :func:`solve_sharded`'s program is traced (tests assert no recompiles)
+TRACE_COUNT = {"sharded": 0}
 
 
 # ---------------------------------------------------------------------- sharded targets
@@ -98,6 +102,7 @@ def _program(mesh, axis: str, q_spec, kw_items):
     spec = PartitionSpec(axis)
 
     def local(chain, T, q0):
+        TRACE_COUNT["sharded"] += 1
         return solve(chain, T, q0, **kw)
 
     in_specs = (PartitionSpec(), spec, q_spec)
@@ -168,6 +173,17 @@ def solve_sharded(chain: Chain, T_target, q0=None, config=None, **solve_kwargs) 
 
 
 # ---------------------------------------------------------------------- chunks on devices
+def _on(dev):
+    """A context running uncommitted computations on ``dev``; none for the device they run on
+    anyway (the default device is part of jax's compile key: naming it would compile again)."""
+    current = jax.config.jax_default_device
+    if current is None:
+        current = jax.local_devices()[0]
+    if isinstance(current, str) or current != dev:
+        return jax.default_device(dev)
+    return contextlib.nullcontext()
+
+
 def solve_batch_on_devices(chain: Chain, T_target, q0=None, config=None, *, devices,
                            chunk_size: int | None = None, progress=False,
                            **solve_kwargs) -> IKResult:
@@ -241,7 +257,7 @@ def solve_batch_on_devices(chain: Chain, T_target, q0=None, config=None, *, devi
                 i = queue.pop(0)
             a, b = bounds[i]
             qa = None if q0 is None else (q0 if q0.ndim == 1 else q0[a:b])
-            with jax.default_device(dev):
+            with _on(dev):
                 r = solve(chain, T[a:b], qa, **solve_kwargs)
                 r = jax.tree_util.tree_map(np.asarray, r)   # waits for the device
             with lock:
