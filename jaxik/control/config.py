@@ -57,7 +57,9 @@ class ControlConfig:
       one full resolved-rate step per sample, i.e. one IK iteration per sample);
     * ``Kp``, ``Kd``: second-order gains of eq. 3.66 (1/s^2, 1/s); ``Kd=None`` is critical
       damping ``2 sqrt(Kp)``;
-    * ``feedforward``: use the ``J_t ydot`` term of eq. 3.59 (and ``J_t yddot`` in 3.68);
+    * ``feedforward``: weight of the ``J_t ydot`` term of eq. 3.59 (and of the target terms
+      of 3.68): 1 (``True``) uses it, 0 (``False``) drops it; an array, so switching does not
+      recompile;
     * ``pos_tol`` (m), ``rot_tol`` (rad): the per-sample success criterion (distance and
       rotation angle), default the thesis's 10 mm / 1 degree.
     """
@@ -66,7 +68,7 @@ class ControlConfig:
     inverse: str = "JPI"
     joint_map: str = "none"
     objective: Optional[str] = None
-    feedforward: bool = True
+    feedforward: Any = 1.0
     gain: Any = None
     damping: Any = 0.01
     damping_min: Any = 1e-6
@@ -88,7 +90,8 @@ class ControlConfig:
             raise ValueError(f"metric must be a metric key string, got {self.metric!r}")
         from ..metrics import get
         get(self.metric)  # raises ValueError for unknown keys
-        object.__setattr__(self, "feedforward", bool(self.feedforward))
+        if isinstance(self.feedforward, bool):
+            object.__setattr__(self, "feedforward", float(self.feedforward))
         for name in ("damping", "damping_min", "damping_max", "objective_gain", "Kp",
                      "pos_tol", "rot_tol"):
             v = getattr(self, name)
@@ -105,6 +108,6 @@ class ControlConfig:
 
 jax.tree_util.register_dataclass(
     ControlConfig,
-    data_fields=["gain", "damping", "damping_min", "damping_max", "objective_gain", "Kp", "Kd",
+    data_fields=["feedforward", "gain", "damping", "damping_min", "damping_max", "objective_gain", "Kp", "Kd",
                  "pos_tol", "rot_tol"],
-    meta_fields=["metric", "inverse", "joint_map", "objective", "feedforward"])
+    meta_fields=["metric", "inverse", "joint_map", "objective"])

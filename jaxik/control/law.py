@@ -108,13 +108,17 @@ def feasible_step(lane, q, dq, dq_prev):
     clips each joint's change of step to ``qddot_max dt^2``; the result is clipped into the
     limits (a safeguard against rounding). Returns the new step."""
     dt = lane.dt
+    sg = jax.lax.stop_gradient
     at_hi = lane.mask & (q >= lane.hi) & (dq > 0)
     at_lo = lane.mask & (q <= lane.lo) & (dq < 0)
     dq = jnp.where(at_hi | at_lo, 0.0, dq)
     big = jnp.asarray(jnp.inf, q.dtype)
-    safe = jnp.where(dq == 0, 1.0, dq)
-    up = jnp.where(lane.mask & (dq > 0), (lane.hi - q) / safe, big)
-    dn = jnp.where(lane.mask & (dq < 0), (lane.lo - q) / safe, big)
+    # the factors are piecewise constant in the inputs: no gradient flows through them
+    # (an infinite limit would otherwise turn a zero cotangent into 0 * inf = nan)
+    safe = sg(jnp.where(dq == 0, 1.0, dq))
+    qs, dps = sg(q), sg(dq_prev)
+    up = jnp.where(lane.mask & (dq > 0), (lane.hi - qs) / safe, big)
+    dn = jnp.where(lane.mask & (dq < 0), (lane.lo - qs) / safe, big)
     sp = jnp.where(dq != 0, lane.vmax * dt / jnp.abs(safe), big)
     eta = jnp.clip(jnp.min(jnp.minimum(jnp.minimum(up, dn), sp)), 0.0, 1.0)
     # acceleration: |eta dq_j - dq_prev_j| <= lim_j for every j is an interval of eta
@@ -122,14 +126,15 @@ def feasible_step(lane, q, dq, dq_prev):
     # from rest, a constant acceleration a covers a dt^2 / 2 in the first step (the clamped
     # spline through the samples sees the step as a second difference of 2 dq / dt^2)
     lim = jnp.where(jnp.all(dq_prev == 0), 0.5 * lim, lim)
-    a1 = (dq_prev - lim) / safe
-    a2 = (dq_prev + lim) / safe
+    a1 = (dps - lim) / safe
+    a2 = (dps + lim) / safe
     e_lo = jnp.where(dq != 0, jnp.minimum(a1, a2), -big)
     e_hi = jnp.where(dq != 0, jnp.maximum(a1, a2), big)
-    still_ok = (dq != 0) | (jnp.abs(dq_prev) <= lim)
+    still_ok = (dq != 0) | (jnp.abs(dps) <= lim)
     lo_eta = jnp.maximum(jnp.max(e_lo), 0.0)
     hi_eta = jnp.minimum(jnp.min(e_hi), eta)
     same_dir = jnp.all(still_ok) & (lo_eta <= hi_eta)
+    eta, hi_eta = sg(eta), sg(hi_eta)
     # one factor for all joints when one exists; otherwise (braking from a different
     # direction) each joint's change of step is clipped on its own
     step = jnp.where(same_dir, hi_eta * dq, dq_prev + jnp.clip(eta * dq - dq_prev, -lim, lim))
@@ -166,7 +171,7 @@ def _with_limits(lane, cfg, carry, q, T, Je, J6, rhs):
     """Joint step ``dt qdot`` of the first-order law with an active set at the joint limits:
     a joint whose step would leave its range is moved exactly onto the limit and the other
     joints are solved again for the remaining rate (``J_free qdot_free = -(rhs + J_b qdot_b)``),
-    so the task is kept whenever the free joints can keep it (two passes)."""
+    so the task is kept whenever the free joints can keep it."""
     dt = lane.dt
     n = q.shape[0]
     blocked = jnp.zeros((n,), bool)
@@ -190,9 +195,8 @@ def first_order(lane, cfg, carry, T_now, T_next, T_dot):
     q = carry.q
     e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, 0)
     k = _gain(cfg, lane)
-    rhs = k * e
-    if cfg.feedforward:
-        rhs = rhs + jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_dot,))[1]
+    ff = jnp.asarray(cfg.feedforward, q.dtype)
+    rhs = k * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_dot,))[1]
     dq = feasible_step(lane, q, _with_limits(lane, cfg, carry, q, T, Je, J6, rhs), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))
     return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay)
@@ -206,14 +210,14 @@ def second_order(lane, cfg, carry, T_now, T_next, T_dot, T_ddot):
     qd = carry.dq / dt
     e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, 0)
     f = lambda x, Y: lane.metric(ee_pose_lane(lane.chain, x, 0), Y)  # noqa: E731
-    ydot = T_dot if cfg.feedforward else jnp.zeros_like(T_dot)
+    ff = jnp.asarray(cfg.feedforward, q.dtype)
+    ydot = ff * T_dot
     edot_fn = lambda x, Y: jax.jvp(f, (x, Y), (qd, ydot))[1]  # noqa: E731
     edot, jdot = jax.jvp(edot_fn, (q, T_now), (qd, ydot))      # J_e qd + J_t yd, Jdot terms
     Kp = jnp.asarray(cfg.Kp, q.dtype)
     Kd = 2.0 * jnp.sqrt(Kp) if cfg.Kd is None else jnp.asarray(cfg.Kd, q.dtype)
-    rhs = jdot + Kd * edot + Kp * e
-    if cfg.feedforward:
-        rhs = rhs + jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_ddot,))[1]
+    rhs = jdot + Kd * edot + Kp * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,),
+                                                     (T_ddot,))[1]
     qdd = _resolve(lane, cfg, carry, q, T, Je, J6, rhs)
     dq = feasible_step(lane, q, dt * (qd + dt * qdd), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))

@@ -23,7 +23,7 @@ from ..chain import Chain
 from ..dh import ANGLE_UNITS, LENGTH_UNITS, dh_joint_specs
 from ..joints import FIXED, REVOLUTE, JointSpec, nearest_first
 
-__all__ = ["load_robot", "robot_names", "robot_info"]
+__all__ = ["load_robot", "robot_names", "robot_info", "posture"]
 
 _ALIASES = {
     "puma560": "puma", "puma_560": "puma", "pa-10": "pa10", "pa_10": "pa10",
@@ -135,3 +135,4 @@ def load_robot(name: str) -> Chain:
     ``"puma560"``, ``"pr2_arm"``, ``"franka_panda"`` are accepted)."""
     return _load(_canonical(name))
 
+from .postures import posture  # noqa: E402  (named PR2 postures, thesis 6.3-6.4)
