@@ -353,3 +353,31 @@ def test_bad_inputs(arm):
         control.track(arm, bad, q0, dt=0.01)
     with pytest.raises(ValueError, match="qddot_max"):
         control.generate(arm, np.eye(4), q0, dt=0.01, qdot_max=1.0, qddot_max=None)
+
+
+# ---------------------------------------------------------------------- CLI
+def test_cli_track_round_trip(arm, sfig, tmp_path, capsys):
+    """``jaxik track`` on the S-figure written as a CSV file gives the library's joints."""
+    import pandas as pd
+
+    from jaxik.cli import main
+
+    P, dt = sfig
+    path = tmp_path / "path.csv"
+    np.savetxt(path, P.reshape(len(P), 16), delimiter=",", fmt="%.17g")
+    out = tmp_path / "joints.csv"
+    rc = main(["track", "--robot", "pr2_left_arm", "--poses", str(path), "--dt", repr(dt),
+               "--relative", "base", "--q0", "writing", "--qdot-max", "1",
+               "--gain", repr(1.0 / dt), "--out", str(out)])
+    assert rc == 0
+    assert "1/1 succeeded" in capsys.readouterr().out
+    df = pd.read_csv(out)
+    ref = control.track(arm, P, posture(arm, "writing"), dt=dt, relative=True, qdot_max=1.0,
+                        config=_cfg(dt))
+    names = list(arm.active_joint_names)
+    assert len(df) == S and list(df.columns[:8]) == ["t"] + names
+    np.testing.assert_allclose(df[names].to_numpy(), np.asarray(ref.q), atol=1e-12)
+    np.testing.assert_allclose(df["t"].to_numpy(), np.asarray(ref.t), atol=1e-12)
+    with pytest.raises(SystemExit, match="q0"):
+        main(["track", "--robot", "pr2_left_arm", "--poses", str(path), "--dt", "0.01",
+              "--q0", "1 2", "--out", str(out)])

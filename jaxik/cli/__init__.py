@@ -1,7 +1,9 @@
-"""The ``jaxik`` command line: ``jaxik robots``, ``jaxik fk``, ``jaxik solve``.
+"""The ``jaxik`` command line: ``jaxik robots``, ``jaxik fk``, ``jaxik solve``, ``jaxik track``,
+``jaxik generate``.
 
 ``main`` is the console-script entry point (``jaxik = "jaxik.cli:main"``); ``python -m
 jaxik.cli`` runs it too. The subcommands live in :mod:`jaxik.cli.solve` (batch IK),
+:mod:`jaxik.cli.control` (trajectories),
 :mod:`jaxik.cli.targets` (target file layouts) and :mod:`jaxik.cli.model` (``--robot`` /
 ``--urdf``).
 
@@ -19,6 +21,7 @@ import numpy as np
 
 from .model import add_model_args, load_model
 from .solve import add_solve_parser
+from .control import add_control_parsers
 
 __all__ = ["main", "build_parser"]
 
@@ -94,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--json", action="store_true", help="machine-readable output")
     f.set_defaults(func=_cmd_fk)
     add_solve_parser(sub)
+    add_control_parsers(sub)
     return p
 
 
