@@ -16,6 +16,7 @@ import numpy as np
 from ..chain import Chain
 from ..solvers import lm
 from ..solvers.config import SolverConfig
+from ..solvers.implicit import implicit_solve
 from ..solvers.inputs import check_int, is_concrete, prepare
 from ..solvers.result import IKResult
 from .engine import run_plan
@@ -152,14 +153,28 @@ def _pool_entry(chain, cfg, T, q, bank, seed, k, *, lanes: int, bucket: int, lea
 
 def _pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
     """The restart pool on ``T`` (N, 4, 4), padded to a power of two, results shaped
-    ``lead`` (default ``(N,)``)."""
+    ``lead`` (default ``(N,)``). Traced inputs go through :func:`_differentiable`."""
     N = T.shape[0]
     B = _bucket(N)
     bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
     chain = _on_device(chain)
     seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
-    return _pool_entry(chain, cfg, T, q, bank, seed, np.int32(plan.stages[0].k),
-                       lanes=lanes_for(B), bucket=B, lead=(N,) if lead is None else lead)
+    k = np.int32(plan.stages[0].k)
+    lead = (N,) if lead is None else tuple(lead)
+    if is_concrete(chain, T, q, cfg, seed):   # nothing to differentiate: the fast path
+        return _pool_entry(chain, cfg, T, q, bank, seed, k, lanes=lanes_for(B), bucket=B,
+                           lead=lead)
+
+    def forward(ch, TT, aux):
+        c, qq, bk, sd, kk = aux
+        return _pool_entry(ch, c, TT, qq, bk, sd, kk, lanes=lanes_for(B), bucket=B, lead=(N,))
+    return _shape(_differentiable(forward, chain, T, (cfg, q, bank, seed, k), cfg), lead)
+
+
+def _differentiable(forward, chain, T, aux, cfg) -> IKResult:
+    """``forward(chain, T, aux)`` with the implicit-function derivative of ``q`` w.r.t. the
+    targets and the chain (:mod:`jaxik.solvers.implicit`); ``aux`` gets none."""
+    return implicit_solve(forward, chain, T, aux, metric=cfg.metric, ee=cfg.ee)
 
 
 @partial(jax.jit, static_argnames=("plan",))
@@ -207,9 +222,14 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     if plan.is_restart:
         return _pool_call(chain, cfg, T, q, seed, plan, tuple(lead))
-    res = _solve_core(chain, cfg, T, q, index, jnp.asarray(seed, jnp.int32),
-                      jnp.asarray(ri, jnp.int32), jnp.asarray(ipt, jnp.int32), plan=plan)
-    return _shape(res, lead)
+    args = (cfg, q, index, jnp.asarray(seed, jnp.int32), jnp.asarray(ri, jnp.int32),
+            jnp.asarray(ipt, jnp.int32))
+    if is_concrete(chain, T, args):
+        return _shape(_solve_core(chain, args[0], T, *args[1:], plan=plan), lead)
+
+    def forward(ch, TT, aux):
+        return _solve_core(ch, aux[0], TT, *aux[1:], plan=plan)
+    return _shape(_differentiable(forward, chain, T, args, cfg), lead)
 
 
 #: the default solver splits a batch across workers only into pieces of at least this size
