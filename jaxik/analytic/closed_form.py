@@ -37,7 +37,7 @@ from ..solvers.inputs import check_targets, is_concrete, orthonormalize
 __all__ = ["ik", "ik_branch", "ik_single", "fk_wrist", "wrist_position", "nearest_branch",
            "midrange_branch", "midrange_weights", "midrange_weights_from", "angle_diff",
            "arm_params", "ArmParams", "wrist_target", "check_chain", "check_frame",
-           "inv_transform", "N_BRANCHES", "BRANCH_SIGNS", "LIMIT_TOL"]
+           "inv_transform", "bucket", "pad_rows", "N_BRANCHES", "BRANCH_SIGNS", "LIMIT_TOL"]
 
 #: number of closed-form branches for one ``phi``
 N_BRANCHES = 8
@@ -289,6 +289,22 @@ def ik_single(R, p, phi, params: ArmParams):
     return q, ex, ex & inr
 
 
+def bucket(n: int) -> int:
+    """Padded batch size (the next power of two, at least 8): a handful of compiled shapes."""
+    b = 8
+    while b < n:
+        b *= 2
+    return b
+
+
+def pad_rows(x, B: int):
+    """``x (N, ...)`` padded to ``B`` rows with copies of row 0 (``N >= 1``)."""
+    n = x.shape[0]
+    if n == B:
+        return x
+    return jnp.concatenate([x, jnp.broadcast_to(x[:1], (B - n,) + x.shape[1:])])
+
+
 def _broadcast(R, p, phi):
     phi = jnp.asarray(phi)
     if phi.dtype == object or not (jnp.issubdtype(phi.dtype, jnp.floating)
@@ -318,9 +334,13 @@ def ik(T, phi, *, chain=None, frame: str = "wrist", check_limits: bool = True):
     R, p = wrist_target(T, chain=chain, frame=frame)
     P = arm_params(chain, p.dtype)
     R, p, phi, lead = _broadcast(R, p, phi)
-    q, ex, inr = _ik_batch(R, p, phi, P)
-    valid = inr if check_limits else ex
-    return q.reshape(lead + (8, 7)), valid.reshape(lead + (8,))
+    n = phi.shape[0]
+    if n == 0:
+        return jnp.zeros(lead + (8, 7), p.dtype), jnp.zeros(lead + (8,), bool)
+    B = bucket(n)
+    q, ex, inr = _ik_batch(pad_rows(R, B), pad_rows(p, B), pad_rows(phi, B), P)
+    valid = (inr if check_limits else ex)[:n]
+    return q[:n].reshape(lead + (8, 7)), valid.reshape(lead + (8,))
 
 
 @jax.jit

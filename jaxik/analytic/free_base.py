@@ -7,8 +7,8 @@ Joint order ``q (11,)`` as the bundled ``pr2_right_arm_free_base`` chain: ``base
 base_rotation, torso_lift, 7 arm joints``. The shoulder sits at ``(b0, y0, h)`` in the base
 frame (:class:`FreeBase`). The thesis's relative target (A.1, A.2) is this geometry written out
 (its signs and its n/s/a names are inconsistent; the closed form here is checked against the
-chain's forward kinematics). ``J = d theta / d phi (11, 5)`` is autodiff of the closed form
-(A.12 references an undefined term).
+chain's forward kinematics). ``J = d theta / d phi (11, 5)`` comes from implicit
+differentiation of the constraints (A.9) by autodiff (A.12 references an undefined term).
 """
 
 from __future__ import annotations
@@ -22,10 +22,11 @@ import numpy as np
 from ..solvers.inputs import check_targets
 from .closed_form import (LIMIT_TOL, ArmParams, angle_diff, arm_params, check_frame, ik_branch,
                           inv_transform, midrange_weights_from, wrist_position)
+from .jacobian import constraint_residuals
 from .permission import step_interval
 from .result import ORRHistory, ORRResult, ORRStatus, nearest, record, rot_z
 
-__all__ = ["FreeBase", "free_base_joints", "free_base_start", "free_descent", "free_weights",
+__all__ = ["FreeBase", "free_base_joints", "free_base_jacobian", "free_base_start", "free_descent", "free_weights",
            "world_wrist"]
 
 
@@ -46,20 +47,44 @@ def free_base_joints(phi, R_w, p_w, branch, P: ArmParams, fb: FreeBase):
     free-base closed form at ``phi = (theta0, r, p_z, psi, tau)`` for the wrist pose
     ``(R_w, p_w)`` in the world frame, on arm branch ``branch``: ``(q (11,), exists,
     in_range)`` (single problem; differentiable in ``phi``)."""
-    t0, r, pz, psi, tau = phi[0], phi[1], phi[2], phi[3], phi[4]
-    p = jnp.stack([r * jnp.sin(psi), r * jnp.cos(psi), pz])
-    Rz = rot_z(tau)
-    R_rel = Rz.T @ R_w
-    shoulder = p_w - Rz @ p
-    off = Rz @ jnp.stack([jnp.asarray(fb.b0, p.dtype), jnp.asarray(fb.y0, p.dtype),
-                          jnp.zeros((), p.dtype)])
-    xy = shoulder[:2] - off[:2]
-    h = shoulder[2]
-    qa, ex, inr = ik_branch(R_rel, p, t0, branch, P)
-    q = jnp.concatenate([xy, tau[None], h[None], qa])
+    base, R_rel, p = _base_part(phi, R_w, p_w, fb)
+    qa, ex, inr = ik_branch(R_rel, p, phi[0], branch, P)
+    q = jnp.concatenate([base, qa])
+    xy, h, r = base[:2], base[3], phi[1]
     base_ok = (jnp.abs(xy) <= fb.xy_limit).all() & (h >= fb.h_lower - LIMIT_TOL) & \
         (h <= fb.h_upper + LIMIT_TOL)
     return q, ex, inr & base_ok & (r > 0)
+
+
+def _base_part(phi, R_w, p_w, fb: FreeBase):
+    """``(base_x, base_y, base_rotation, torso_lift)`` and the arm's relative wrist pose
+    ``(R_rel, p)`` at ``phi`` (smooth in ``phi``)."""
+    r, pz, psi, tau = phi[1], phi[2], phi[3], phi[4]
+    p = jnp.stack([r * jnp.sin(psi), r * jnp.cos(psi), pz])
+    Rz = rot_z(tau)
+    shoulder = p_w - Rz @ p
+    off = Rz @ jnp.stack([jnp.asarray(fb.b0, p.dtype), jnp.asarray(fb.y0, p.dtype),
+                          jnp.zeros((), p.dtype)])
+    base = jnp.concatenate([shoulder[:2] - off[:2], tau[None], shoulder[2:3]])
+    return base, Rz.T @ R_w, p
+
+
+def free_base_jacobian(phi, q, R_w, p_w, P: ArmParams, fb: FreeBase):
+    """``J = d q / d phi (11, 5)`` at the free-base solution ``q`` (A.9-A.12): the base rows
+    by autodiff of their explicit form, the arm rows by implicit differentiation of the arm
+    constraints (A.3) with ``theta0 = phi1`` and the relative wrist pose a function of
+    ``phi``: ``J_arm = -E^-1 F``."""
+    Jb = jax.jacfwd(lambda f: _base_part(f, R_w, p_w, fb)[0])(phi)
+
+    def e(f, th):
+        _, R_rel, p = _base_part(f, R_w, p_w, fb)
+        return constraint_residuals(f[0], th, R_rel, p, P.a0, P.d2, P.d4)
+
+    E = jax.jacfwd(e, argnums=1)(phi, q[5:])
+    F = jax.jacfwd(e, argnums=0)(phi, q[5:])
+    Ja = -jnp.linalg.solve(E, F)
+    e1 = jnp.zeros((1, 5), phi.dtype).at[0, 0].set(1.0)
+    return jnp.concatenate([Jb, e1, Ja])
 
 
 def _free_limits(P: ArmParams, fb: FreeBase, dt):
@@ -97,13 +122,15 @@ def free_descent(R_w, p_w, phi0, q_ref, has_ref, P: ArmParams, fb: FreeBase, g, 
 
     def body(s):
         phi, q, gv, branch, it, done, status, hist = s
-        J = jax.jacfwd(lambda f: free_base_joints(f, R_w, p_w, branch, P, fb)[0])(phi)
+        J = free_base_jacobian(phi, q, R_w, p_w, P, fb)
         grad = jax.grad(g)(q)
         H = jax.hessian(g)(q)
         direction = -(J.T @ grad)                  # dphi = eta * direction
         v = J @ (J.T @ grad)                       # d theta = -eta v
         eta_star = jnp.dot(v, grad) / (v @ H @ v)  # (4.74)
         eta_star = jnp.where(jnp.isfinite(eta_star) & (eta_star > 0), eta_star, 0.0)
+        direction = jnp.where(jnp.isfinite(direction), direction, 0.0)  # singular J: stop
+        v = jnp.where(jnp.isfinite(v), v, 0.0)
         lo, hi = step_interval(q, -v, lo_f, hi_f, lim_f, max_step=ms)
         hi = jnp.maximum(hi, 0.0)
         eta = jnp.where(eta_star <= hi, eta_star, k * hi)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .closed_form import ArmParams, arm_params, wrist_target
+from .closed_form import ArmParams, arm_params, bucket, pad_rows, wrist_target
 
 __all__ = ["constraint_residuals", "redundancy_jacobian", "jacobian_single"]
 
@@ -72,7 +72,12 @@ def redundancy_jacobian(T, q, *, chain=None, frame: str = "wrist"):
     Rb = jnp.broadcast_to(R, lead + (3, 3)).reshape(-1, 3, 3)
     pb = jnp.broadcast_to(p, lead + (3,)).reshape(-1, 3)
     qb = jnp.broadcast_to(q, lead + (7,)).reshape(-1, 7)
-    return _jacobian_batch(Rb, pb, qb, P).reshape(lead + (7,))
+    n = qb.shape[0]
+    if n == 0:
+        return jnp.zeros(lead + (7,), p.dtype)
+    B = bucket(n)
+    J = _jacobian_batch(pad_rows(Rb, B), pad_rows(pb, B), pad_rows(qb, B), P)
+    return J[:n].reshape(lead + (7,))
 
 
 @jax.jit

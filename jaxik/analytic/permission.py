@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .closed_form import ArmParams, arm_params, wrist_target
+from .closed_form import ArmParams, arm_params, bucket, pad_rows, wrist_target
 from .jacobian import redundancy_jacobian
 
 __all__ = ["permission_set", "IntervalSet", "step_interval", "feasible_step", "MERGE_GAP"]
@@ -40,9 +40,10 @@ class IntervalSet(NamedTuple):
         return b[: int(self.count)]
 
     def contains(self, x):
-        """Whether ``x (...)`` lies in the set (broadcast against the set's batch shape)."""
-        x = jnp.asarray(x)[..., None]
-        lo, hi = self.bounds[..., 0], self.bounds[..., 1]
+        """Whether the points ``x (..., M)`` lie in the set (the leading axes broadcast
+        against the set's batch shape): ``(..., M)``."""
+        x = jnp.asarray(x)[..., :, None]
+        lo, hi = self.bounds[..., None, :, 0], self.bounds[..., None, :, 1]
         return jnp.any((x >= lo) & (x <= hi), -1)
 
 
@@ -57,7 +58,7 @@ def _norm(lo, hi, K, gap=0.0):
     lo, hi, empty = lo[order], hi[order], empty[order]
     cm = jax.lax.cummax(hi)
     prev = jnp.concatenate([jnp.full((1,), -jnp.inf, lo.dtype), cm[:-1]])
-    start = (lo > prev + gap) & ~empty
+    start = ((lo > prev + gap) | (jnp.arange(lo.size) == 0)) & ~empty   # lo may be -inf
     n = lo.size
     gid = jnp.where(empty, n, jnp.cumsum(start) - 1)
     glo = jax.ops.segment_min(lo, gid, num_segments=n)
@@ -218,8 +219,13 @@ def permission_set(T, *, chain=None, frame: str = "wrist", max_intervals: int = 
     R, p = wrist_target(T, chain=chain, frame=frame)
     P = arm_params(chain, p.dtype)
     lead = p.shape[:-1]
-    b, c = _permission_batch(R.reshape(-1, 3, 3), p.reshape(-1, 3), P, K=int(max_intervals))
-    return IntervalSet(b.reshape(lead + (int(max_intervals), 2)), c.reshape(lead))
+    Rf, pf = R.reshape(-1, 3, 3), p.reshape(-1, 3)
+    n, K = pf.shape[0], int(max_intervals)
+    if n == 0:
+        return IntervalSet(jnp.zeros(lead + (K, 2), p.dtype), jnp.zeros(lead, jnp.int32))
+    B = bucket(n)
+    b, c = _permission_batch(pad_rows(Rf, B), pad_rows(pf, B), P, K=K)
+    return IntervalSet(b[:n].reshape(lead + (K, 2)), c[:n].reshape(lead))
 
 
 @functools.partial(jax.jit, static_argnames=("K",))

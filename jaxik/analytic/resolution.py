@@ -40,8 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..solvers.inputs import check_targets, orthonormalize
-from .closed_form import (ArmParams, angle_diff, arm_params, check_frame, ik_branch,
-                          midrange_weights_from, wrist_target)
+from .closed_form import (ArmParams, angle_diff, arm_params, bucket, check_frame, ik_branch,
+                          midrange_weights_from, pad_rows, wrist_target)
 from .free_base import (FreeBase, free_base_joints, free_base_start, free_descent, free_weights,
                         world_wrist)
 from .jacobian import jacobian_single
@@ -280,9 +280,15 @@ def orr(T, phi0, *, chain=None, mode: str = "fixed", objective: Callable | None 
         pbounds = permission_set(Tw, chain=chain).bounds
     else:
         pbounds = jnp.zeros((Rb.shape[0], 1, 2), p.dtype)
-    res = _orr_core(Rb, pb, phib, q_ref.reshape(-1, 7), has_ref.reshape(-1), pbounds, P,
-                    jnp.asarray(k, p.dtype), jnp.asarray(threshold, p.dtype), ms, mode=mode,
-                    objective=objective, method=method, max_iters=int(max_iters),
+    n = Rb.shape[0]
+    if n == 0:
+        raise ValueError("T: no targets (empty batch)")
+    B = bucket(n)
+    args = [pad_rows(a, B) for a in (Rb, pb, phib, q_ref.reshape(-1, 7), has_ref.reshape(-1),
+                                      pbounds)]
+    res = _orr_core(*args, P, jnp.asarray(k, p.dtype), jnp.asarray(threshold, p.dtype), ms,
+                    mode=mode, objective=objective, method=method, max_iters=int(max_iters),
                     backtracks=int(backtracks), fb=fb)
+    res = jax.tree_util.tree_map(lambda a: a[:n], res)
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), res)
 
