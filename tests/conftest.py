@@ -1,9 +1,22 @@
 """Shared test helpers. Tests run with float64 enabled so that float64 paths are exercised;
 float32 paths are tested by passing float32 arrays explicitly (x64 mode keeps them float32)."""
 
-import jax
-import numpy as np
-import pytest
+import os
+
+# The suite compiles hundreds of distinct small programs and runs each briefly, so LLVM's
+# optimisation passes are most of its time. Level 0 keeps XLA's own graph optimisations and
+# IEEE arithmetic (no fast-math either way) and cuts the compile time by about a third; the
+# generated code differs, so results agree with an optimised build to rounding only (which a
+# redundant arm's iterations can carry to ~1e-4 rad in the null space, never past a tolerance).
+# Subprocesses started by the tests (the CLI, the benchmark scripts) inherit it. A caller's own
+# XLA_FLAGS setting of the level wins.
+_flags = os.environ.get("XLA_FLAGS", "")
+if "xla_backend_optimization_level" not in _flags:
+    os.environ["XLA_FLAGS"] = (_flags + " --xla_backend_optimization_level=0").strip()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

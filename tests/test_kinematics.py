@@ -84,12 +84,14 @@ def test_task_points_and_tool():
 
 
 def _fd_jacobian(chain, q, h=1e-6):
+    """Central differences of FK, every perturbed configuration in one batched FK call."""
+    E = h * np.eye(chain.dof)
+    Ts = np.asarray(jaxik.fk(chain, np.concatenate([q + E, q - E, q[None]])))
+    Tp, Tm, T0 = Ts[:chain.dof], Ts[chain.dof:-1], Ts[-1]
     cols = []
     for i in range(chain.dof):
-        e = np.zeros(chain.dof); e[i] = h
-        Tp, Tm = np.asarray(jaxik.fk(chain, q + e)), np.asarray(jaxik.fk(chain, q - e))
-        lin = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
-        S = (Tp[:3, :3] - Tm[:3, :3]) / (2 * h) @ np.asarray(jaxik.fk(chain, q))[:3, :3].T
+        lin = (Tp[i, :3, 3] - Tm[i, :3, 3]) / (2 * h)
+        S = (Tp[i, :3, :3] - Tm[i, :3, :3]) / (2 * h) @ T0[:3, :3].T
         cols.append(np.concatenate([lin, [S[2, 1], S[0, 2], S[1, 0]]]))
     return np.stack(cols, axis=1)
 
