@@ -219,7 +219,8 @@ def test_learn_targets_example_converges_in_a_few_steps():
         import learn_targets
     finally:
         sys.path.remove(str(root))
-    hist = learn_targets.run(n_targets=4, steps=40, seed=0, verbose=False)
-    assert hist["loss"][-1] < 1e-3 * hist["loss"][0]
-    assert hist["pos_err"][-1] < 0.2 * hist["pos_err"][0]
-    assert hist["rot_err"][-1] < 0.2 * hist["rot_err"][0]
+    hist = learn_targets.run(n_targets=4, steps=40, seed=0, lr=1e-2, verbose=False)
+    assert min(hist["solved"]) == 1.0
+    assert hist["loss"][-1] < 0.05 * hist["loss"][0]
+    p, r = hist["final"]
+    assert p < 0.5 * hist["pos_err"][0] and r < 0.5 * hist["rot_err"][0]

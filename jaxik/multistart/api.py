@@ -214,6 +214,16 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     a caller's ``jit`` an invalid target (non-finite, or not a rigid transform within
     :data:`jaxik.solvers.inputs.ORTHONORMAL_TOL`) yields ``success=False`` and
     ``status == Status.INVALID_TARGET``.
+
+    Differentiable (every strategy): ``jax.grad``, ``jax.vjp`` and ``jax.jacrev`` of ``q``
+    w.r.t. ``T_target`` and the chain's array leaves (base, tools, joint transforms) follow
+    the implicit function theorem at the returned solution, ``dq = -J_e^+ (J_t dT + J_c
+    dchain)`` for the residual of ``config`` (:mod:`jaxik.solvers.implicit`): the exact
+    derivative of a non-redundant chain's solution, the minimum-norm (least-squares step)
+    tangent of a redundant one. The iterations are never differentiated (one linear solve per
+    target in the backward pass). Targets with ``success=False`` get zero gradients, never
+    NaN; ``q0``, ``seed`` and the config get none. Forward mode (``jax.jvp``) is not defined:
+    use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
     plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
         chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)

@@ -23,8 +23,8 @@ SVD and one reverse pass of forward kinematics per lane. Forward mode (``jax.jvp
 derivative w.r.t. the target in closed form.
 
 * Only ``q`` carries a derivative. The error fields (``pos_err``, ``rot_err``,
-  ``residual_norm``) are about zero on solved lanes and get zero tangents; the integer and
-  boolean fields get none.
+  ``residual_norm``) are about zero on solved lanes and count as constants (their cotangents
+  are ignored); the integer and boolean fields have none.
 * Unsolved lanes (``success`` False: not reached, out of range where required, invalid
   targets) get zero derivatives: ``result.success`` is the flag saying which lanes carry one.
   No NaN reaches the derivative of any lane (the unsolved lanes' inputs are replaced before
@@ -52,7 +52,7 @@ from .residual import resolve_metric
 
 __all__ = ["implicit_solve", "solution_jacobian", "rcond", "TRACE_COUNT"]
 
-#: incremented each time the tangent rule's core is traced (tests assert no recompiles)
+#: incremented each time the backward pass's core is traced (tests assert no recompiles)
 TRACE_COUNT = {"cotangent": 0}
 
 
