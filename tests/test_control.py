@@ -27,6 +27,20 @@ def arm():
 
 
 @pytest.fixture(scope="module")
+def small():
+    """A 3-joint spatial elbow arm: small compiled programs for the batch, second-order and
+    gradient tests (position metric DiCaCo, square Jacobian away from singularities)."""
+    rows = [dict(theta=0, alpha=90, a=0.0, d=0.3, lower=-170, upper=170),
+            dict(theta=0, alpha=0, a=0.4, d=0.0, lower=-170, upper=170),
+            dict(theta=0, alpha=0, a=0.3, d=0.0, lower=-170, upper=170)]
+    return jaxik.Chain.from_dh(rows, convention="standard", angle_unit="deg", length_unit="m",
+                               name="elbow3")
+
+
+Q_SMALL = np.array([0.3, 0.6, -1.2])
+
+
+@pytest.fixture(scope="module")
 def sfig():
     return control.s_figure_path(S)
 
@@ -228,43 +242,45 @@ def test_no_recompile_for_new_paths(arm, sfig):
     n = control_api._track_core._cache_size()
     P2 = P.copy()
     P2[:, :3, 3] *= 0.7
-    tr = control.track(arm, P2, q0 + 0.01, dt=dt * 1.01, relative=True, qdot_max=0.9,
+    tr = control.track(arm, P2, q0 - 0.01, dt=dt * 1.01, relative=True, qdot_max=0.9,
                        config=cfg.replace(gain=50.0, damping=0.02))
     assert control_api._track_core._cache_size() == n
     assert np.asarray(tr.pos_err).max() < 0.01
 
 
-def test_batch_equals_each_alone(arm, sfig):
-    P, dt = sfig
-    q0 = posture(arm, "writing")
-    cfg = _cfg(dt)
+def test_batch_equals_each_alone(small):
+    n = 60
+    P, dt = control.s_figure_path(n, a=0.03, b=0.03)
+    cfg = control.ControlConfig(metric="DiCaCo", gain=1.0 / dt)
     paths = np.stack([P, P, P])
     paths[1, :, :3, 3] *= 0.6
-    paths[2, :, :3, 3] = paths[2, :, :3, 3][:, [0, 2, 1]] * 0.5
-    qs = np.stack([q0, q0 + 0.02, q0 - 0.02])
-    batch = control.track(arm, paths, qs, dt=dt, relative=True, qdot_max=1.0, config=cfg)
-    assert batch.q.shape == (3, S, 7) and batch.success.shape == (3,)
+    paths[2, :, :3, 3] = paths[2, :, :3, 3][:, [2, 0, 1]] * 0.5
+    qs = np.stack([Q_SMALL, Q_SMALL + 0.05, Q_SMALL - 0.05])
+    batch = control.track(small, paths, qs, dt=dt, relative=True, qdot_max=1.0, config=cfg)
+    assert batch.q.shape == (3, n, 3) and batch.success.shape == (3,)
+    assert np.all(np.asarray(batch.success))
     for i in range(3):
-        one = control.track(arm, paths[i], qs[i], dt=dt, relative=True, qdot_max=1.0,
+        one = control.track(small, paths[i], qs[i], dt=dt, relative=True, qdot_max=1.0,
                             config=cfg)
         np.testing.assert_allclose(np.asarray(batch.q[i]), np.asarray(one.q), atol=1e-12)
         np.testing.assert_array_equal(np.asarray(batch.locked[i]), np.asarray(one.locked))
     df = batch.to_dataframe()
-    assert len(df) == 3 * S and list(df.columns[:3]) == ["trajectory", "t", "shoulder_pan"]
+    assert len(df) == 3 * n and list(df.columns[:3]) == ["trajectory", "t", "joint1"]
+    np.testing.assert_allclose(df[df.trajectory == 2]["joint3"].to_numpy(),
+                               np.asarray(batch.q[2, :, 2]))
 
 
 # ---------------------------------------------------------------------- second order
-def test_second_order_critically_damped(arm):
+def test_second_order_critically_damped(small):
     """Constant target from rest, K_d = 2 sqrt(K_p): |e(t)| = |e0| (1 + w t) exp(-w t),
     w = sqrt(K_p) (eq. 3.66/3.69), within a few percent."""
     dt, n, Kp = 0.002, 601, 25.0
-    q0 = arm.midrange()
-    C = _offset([0.01, 0.006, -0.008], [0.01, 0.02, -0.01])
+    C = _offset([0.01, 0.006, -0.008])
     P = np.broadcast_to(C, (n, 4, 4))
-    tr = control.track(arm, P, q0, dt=dt, relative=True, order=2,
+    tr = control.track(small, P, Q_SMALL, dt=dt, relative=True, order=2,
                        config=control.ControlConfig(metric="DiCaCo", Kp=Kp))
-    Y = _targets(arm, q0, P)
-    en = _resid_norm(arm, np.asarray(tr.q), Y, "DiCaCo")
+    Y = _targets(small, Q_SMALL, P)
+    en = _resid_norm(small, np.asarray(tr.q), Y, "DiCaCo")
     t = np.asarray(tr.t)
     w = math.sqrt(Kp)
     ref = en[0] * (1 + w * t) * np.exp(-w * t)
@@ -274,18 +290,18 @@ def test_second_order_critically_damped(arm):
 
 
 # ---------------------------------------------------------------------- gradient
-def test_grad_of_loss_on_q_wrt_path(arm):
+def test_grad_of_loss_on_q_wrt_path(small):
     """jax.grad of a loss on Trajectory.q w.r.t. the path matches central finite differences
     (short path, no active limits)."""
     dt, n = 0.02, 6
-    q0 = jnp.asarray(arm.midrange())
+    q0 = jnp.asarray(Q_SMALL)
     cfg = control.ControlConfig(metric="DiCaCo", gain=20.0)
-    w = jnp.linspace(0.5, 1.5, 7)
+    w = jnp.linspace(0.5, 1.5, 3)
 
     def loss(d):
         steps = jnp.arange(n, dtype=d.dtype)[:, None] * d[None, :]
         P = jnp.broadcast_to(jnp.eye(4, dtype=d.dtype), (n, 4, 4)).at[:, :3, 3].set(steps)
-        tr = control.track(arm, P, q0, dt=dt, relative=True, config=cfg)
+        tr = control.track(small, P, q0, dt=dt, relative=True, config=cfg)
         return jnp.sum(w * (tr.q[-1] - q0) ** 2) + jnp.sum(jnp.sin(tr.q[2]))
 
     d0 = jnp.asarray([0.004, -0.003, 0.002])

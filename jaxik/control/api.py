@@ -100,6 +100,26 @@ def _apply_relative(mode, T0, P):
     return jnp.concatenate([top, bottom], -2)
 
 
+def _judged_parts(cfg):
+    """(position?, orientation?): the parts of the pose the success criterion checks, those the
+    metric constrains (a position-only metric is not judged on the orientation)."""
+    from ..metrics.success import constraint_mask
+    from ..solvers.residual import resolve_metric
+    m = constraint_mask(resolve_metric(cfg.metric))
+    pos, rot = bool(np.any(np.asarray(m.coords))), bool(np.any(np.asarray(m.axes)))
+    return (True, True) if not (pos or rot) else (pos, rot)
+
+
+def _within(parts, cfg, pe, re):
+    pos, rot = parts
+    ok = jnp.ones(pe.shape, bool)
+    if pos:
+        ok = ok & (pe <= cfg.pos_tol)
+    if rot:
+        ok = ok & (re <= cfg.rot_tol)
+    return ok
+
+
 def _in_limits(chain, q):
     lim = jnp.asarray(np.asarray(chain.limited, bool))
     lo = jnp.asarray(chain.lower).astype(q.dtype)
@@ -141,8 +161,8 @@ def _status(success_path, in_limits, locked, reached=None):
     return jnp.where(in_limits, code, TrajectoryStatus.OUT_OF_LIMITS).astype(jnp.int32)
 
 
-@partial(jax.jit, static_argnames=("mode", "order"))
-def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order):
+@partial(jax.jit, static_argnames=("mode", "order", "parts"))
+def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts):
     def one(Pi, qi):
         lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype)
         if mode == "absolute":
@@ -160,7 +180,7 @@ def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order):
         vel = spline.knot_velocities(qs, M, dt)
         S = qs.shape[0]
         t = jnp.arange(S, dtype=qi.dtype) * dt
-        ok_path = jnp.all((pe <= cfg.pos_tol) & (re <= cfg.rot_tol))
+        ok_path = jnp.all(_within(parts, cfg, pe, re))
         in_lim = jnp.all(_in_limits(chain, qs))
         return Trajectory(
             t=t, q=qs, qdot=vel, qddot=M, pos_err=pe, rot_err=re, locked=locked,
@@ -224,12 +244,13 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
     tr = _track_core(chain, cfg, Pf, qf, jnp.asarray(dt, dtype),
                      _limits_arg(qdot_max, "qdot_max", dtype),
-                     _limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order)
+                     _limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order,
+                     parts=_judged_parts(cfg))
     return _unflatten(tr, lead)
 
 
-@partial(jax.jit, static_argnames=("order", "n_samples"))
-def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples):
+@partial(jax.jit, static_argnames=("order", "n_samples", "parts"))
+def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, parts):
     def one(Ti, qi):
         lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype)
         n = n_samples - 1
@@ -237,7 +258,7 @@ def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples):
         zero = jnp.zeros_like(Ys)
         qs, locked = _run(lane, cfg, qi, order, Ys, Ys, zero, zero)
         pe, re = _errors(chain, qs, jnp.broadcast_to(Ti, (n_samples, 4, 4)))
-        within = (pe <= cfg.pos_tol) & (re <= cfg.rot_tol)
+        within = _within(parts, cfg, pe, re)
         reached = jnp.any(within)
         steps = jnp.where(reached, jnp.argmax(within), n).astype(jnp.int32)
         # holding still at the goal is not a lock
@@ -303,5 +324,6 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
     tr = _generate_core(chain, cfg, Tf, qf, jnp.asarray(dt, dtype),
                         jnp.asarray(qdot_max, dtype), jnp.asarray(qddot_max, dtype),
-                        jnp.asarray(accel_fraction, dtype), order=order, n_samples=int(n_samples))
+                        jnp.asarray(accel_fraction, dtype), order=order, n_samples=int(n_samples),
+                        parts=_judged_parts(cfg))
     return _unflatten(tr, lead)

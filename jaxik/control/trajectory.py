@@ -43,7 +43,9 @@ class Trajectory:
       end-effector pose and the target of each sample;
     * ``locked (..., S)``: samples where a step was rejected and the arm held still (3.2);
     * ``success (...)``: every sample within tolerance and the joint limits (``generate``: the
-      goal pose reached within tolerance, every sample within limits);
+      goal pose reached within tolerance, every sample within limits); the tolerance applies
+      to the parts of the pose the metric constrains (a position-only metric is not judged on
+      the orientation);
     * ``status (...)``: a :class:`TrajectoryStatus` code;
     * ``steps (...)``: number of steps taken until the goal was reached (``generate``; ``S-1``
       for ``track``), ``duration (...)``: ``t`` at that sample;
