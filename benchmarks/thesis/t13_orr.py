@@ -249,8 +249,17 @@ def _speed(ctx, rows, report):
     Tj, phij = jnp.asarray(T), jnp.asarray(q_true[:, 0])
     (qa, found), w1, f1, _ = common.timed(lambda: _closed_form_given_phi(Tj, phij, P))
     ok1 = recheck(ch, np.asarray(qa), T) & np.asarray(found)
-    starts, w2, f2, _ = common.timed(lambda: analytic_starts(ch, Tj, 1, jnp.float64))
-    q2 = np.asarray(starts)[:, 0]
+    def grid():   # pieces of 8192 targets (256 candidates each), padded: one compiled shape
+        out = []
+        for a in range(0, N, 8192):
+            Tp = T[a:a + 8192]
+            m = len(Tp)
+            if m < 8192:
+                Tp = np.concatenate([Tp, np.broadcast_to(Tp[:1], (8192 - m, 4, 4))])
+            out.append(np.asarray(analytic_starts(ch, jnp.asarray(Tp), 1, jnp.float64))[:m])
+        return np.concatenate(out)
+    starts, w2, f2, _ = common.timed(grid)
+    q2 = starts[:, 0]
     ok2 = recheck(ch, q2, T)
     res, w3, f3, _ = common.timed(lambda: jaxik.solve_batch(ch, T), max_calls=2)
     ok3 = recheck(ch, np.asarray(res.q), T) & np.asarray(res.success)
