@@ -305,10 +305,11 @@ def test_grad_of_loss_on_q_wrt_path(small):
         return jnp.sum(w * (tr.q[-1] - q0) ** 2) + jnp.sum(jnp.sin(tr.q[2]))
 
     d0 = jnp.asarray([0.004, -0.003, 0.002])
-    g = np.asarray(jax.grad(loss)(d0))
-    assert np.all(np.isfinite(g))
+    vg = jax.jit(jax.value_and_grad(loss))     # one program for the gradient and the values
+    g = np.asarray(vg(d0)[1])
+    assert np.all(np.isfinite(g)) and np.abs(g).max() > 1e-3
     eps = 1e-6
-    fd = np.array([(loss(d0 + eps * e) - loss(d0 - eps * e)) / (2 * eps)
+    fd = np.array([(vg(d0 + eps * e)[0] - vg(d0 - eps * e)[0]) / (2 * eps)
                    for e in np.eye(3)])
     np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-8)
 

@@ -11,6 +11,7 @@ reported errors are piecewise constant in the inputs and carry no gradient).
 
 from __future__ import annotations
 
+import functools
 import math
 from functools import partial
 
@@ -103,10 +104,16 @@ def _apply_relative(mode, T0, P):
 def _judged_parts(cfg):
     """(position?, orientation?): the parts of the pose the success criterion checks, those the
     metric constrains (a position-only metric is not judged on the orientation)."""
+    return _parts_of(cfg.metric)
+
+
+@functools.lru_cache(maxsize=None)
+def _parts_of(key: str):
     from ..metrics.success import constraint_mask
     from ..solvers.residual import resolve_metric
-    m = constraint_mask(resolve_metric(cfg.metric))
-    pos, rot = bool(np.any(np.asarray(m.coords))), bool(np.any(np.asarray(m.axes)))
+    with jax.ensure_compile_time_eval():  # concrete even under a caller's jit
+        m = constraint_mask(resolve_metric(key))
+        pos, rot = bool(np.any(np.asarray(m.coords))), bool(np.any(np.asarray(m.axes)))
     return (True, True) if not (pos or rot) else (pos, rot)
 
 
