@@ -6,20 +6,22 @@ peak memory.
 
 The targets ``jaxik.fk(chain, chain.random_q(...))`` are written chunk by chunk into a
 memory-mapped ``.npy`` (float64, (n, 4, 4); 128 bytes a target) without ever holding them
-all, then ``solve_stream`` solves them into one parquet file (jaxik's default solver, float64)
-with its progress line on stderr. Printed: the time to write the targets, the stream's wall time
-and rate (compilation included: one compile per run), the peak resident memory of the process
-(``ru_maxrss``) before and after the stream, and the sizes of both files. Then the output is
-checked row group by row group (bounded memory): every target index exactly once, in order,
-and the success share.
+all. Then a fresh subprocess runs ``solve_stream`` on them into one parquet file (jaxik's
+default solver, float64) with its progress line on stderr, and reports its wall time, rate
+(compilation included: one compile for the full chunks, one more for a last short chunk) and
+peak resident memory (``ru_maxrss`` of that process: jax, the compiled programs and one chunk;
+the writer's memory-mapped pages are not in it). Then the output is checked row group by row
+group (bounded memory): every target index exactly once, in order, and the success share.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
+import subprocess
 import sys
 import time
 
@@ -31,7 +33,29 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
 
+def child(src: str, out: str, robot: str, chunk: int) -> None:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxik
+    from jaxik.stream import solve_stream
+
+    t0 = time.perf_counter()
+    s = solve_stream(jaxik.load_robot(robot), src, out, chunk_size=chunk, progress=True)
+    s["seconds"] = time.perf_counter() - t0
+    s["rss_mb"] = rss_mb()
+    print(json.dumps(s))
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        ap = argparse.ArgumentParser()
+        ap.add_argument("--child", nargs=2)
+        ap.add_argument("--robot")
+        ap.add_argument("--chunk", type=int)
+        a = ap.parse_args()
+        child(a.child[0], a.child[1], a.robot, a.chunk)
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=10_000_000)
     ap.add_argument("--robot", default="pa10")
@@ -49,8 +73,6 @@ def main() -> None:
 
     jax.config.update("jax_enable_x64", True)
     import jaxik
-    from jaxik.stream import solve_stream
-
     os.makedirs(args.dir, exist_ok=True)
     src = os.path.join(args.dir, f"targets_{args.n}.npy")
     out = os.path.join(args.dir, f"result_{args.n}.parquet")
@@ -67,17 +89,22 @@ def main() -> None:
     T.flush()
     del T
     t_write = time.perf_counter() - t0
-    rss0 = rss_mb()
-    print(f"targets written in {t_write:.1f} s ({os.path.getsize(src) / 1e6:,.0f} MB); peak RSS "
-          f"so far {rss0:,.0f} MB", flush=True)
-    t0 = time.perf_counter()
-    s = solve_stream(chain, src, out, chunk_size=args.chunk, progress=True)
-    dt = time.perf_counter() - t0
-    rss1 = rss_mb()
+    print(f"targets written in {t_write:.1f} s ({os.path.getsize(src) / 1e6:,.0f} MB)",
+          flush=True)
+    if os.path.exists(out):
+        os.remove(out)
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", src, out, "--robot",
+           args.robot, "--chunk", str(args.chunk)]
+    p = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, text=True)
+    if p.returncode:
+        raise SystemExit(f"the stream failed (exit {p.returncode})")
+    s = json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("{")][-1])
+    dt = s["seconds"]
     print(f"stream: {s['n']:,} targets in {dt:.1f} s ({s['n'] / dt:,.0f} solves/s, compilation "
           f"included), {s['chunks']} chunks, success {100 * s['solved'] / s['n']:.3f} %")
-    print(f"peak RSS (ru_maxrss): {rss1:,.0f} MB after the stream ({rss0:,.0f} MB before); "
-          f"result {os.path.getsize(out) / 1e6:,.0f} MB")
+    print(f"peak RSS of the stream process (ru_maxrss): {s['rss_mb']:,.0f} MB; result "
+          f"{os.path.getsize(out) / 1e6:,.0f} MB; load {os.getloadavg()[0]:.2f}")
     pf = pq.ParquetFile(out)
     expect, solved = 0, 0
     for g in range(pf.metadata.num_row_groups):

@@ -211,6 +211,10 @@ def solve_batch_on_devices(chain: Chain, T_target, q0=None, config=None, *, devi
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
+    if solve_kwargs.get("workers") is not None:
+        raise ValueError("workers: solve_batch_on_devices runs one thread per device; pass "
+                         "devices only")
+    solve_kwargs.pop("workers", None)
     if not is_concrete(T_target):
         raise ValueError("solve_batch_on_devices schedules work on the host and cannot run "
                          "under jit; use jaxik.solve inside jitted code")

@@ -147,21 +147,33 @@ def _check_width(path, shape, dtype) -> tuple:
 
 
 class _NpyReader(TargetReader):
+    """A ``.npy`` file memory-mapped one chunk at a time (the mapping of a chunk is dropped
+    once its rows are copied, so the file's pages never pile up in the process)."""
+
     def __init__(self, path):
         try:
-            self._a = np.load(path, mmap_mode="r", allow_pickle=False)
+            a = np.load(path, mmap_mode="r", allow_pickle=False)
         except (ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{path}: not a readable .npy file ({exc})") from None
-        if not isinstance(self._a, np.ndarray):
+        if not isinstance(a, np.ndarray):
             raise ValueError(f"{path}: not a .npy array (an .npz archive renamed?)")
-        super().__init__(path, self._a.shape[0] if self._a.ndim else 0,
-                         _check_width(path, self._a.shape, self._a.dtype))
+        width = _check_width(path, a.shape, a.dtype)
+        self._dtype, self._shape = a.dtype, a.shape
+        self._offset = a.offset if isinstance(a, np.memmap) else None
+        self._fortran = a.ndim > 1 and a.flags.f_contiguous and not a.flags.c_contiguous
+        del a
+        super().__init__(path, self._shape[0], width)
 
     def _rows(self, a, b):
-        return np.array(self._a[a:b])
-
-    def close(self):
-        self._a = None
+        if self._offset is None or self._fortran or a == b:
+            return np.array(np.load(self.path, mmap_mode="r", allow_pickle=False)[a:b])
+        row = tuple(self._shape[1:])
+        size = self._dtype.itemsize * int(np.prod(row))
+        m = np.memmap(self.path, dtype=self._dtype, mode="r", offset=self._offset + a * size,
+                      shape=(b - a,) + row)
+        out = np.array(m)
+        del m
+        return out
 
 
 class _NpzReader(TargetReader):

@@ -178,6 +178,11 @@ def test_shares_and_bad_arguments():
         D.solve_sharded(jaxik.load_robot("puma"), np.eye(4)[None])
     with pytest.raises(ValueError, match="devices"):
         D.solve_batch_on_devices(jaxik.load_robot("puma"), np.eye(4)[None], devices=[])
+    import jax
+
+    with pytest.raises(ValueError, match="workers"):
+        D.solve_batch_on_devices(jaxik.load_robot("puma"), np.eye(4)[None],
+                                 devices=jax.devices(), workers=2)
     with pytest.raises(ValueError, match="process_id must be below"):
         D.initialize("127.0.0.1:1", 2, 2)
     with pytest.raises(ValueError, match="host:port"):
