@@ -75,6 +75,13 @@ def _inter(A, B, K, gap=0.0):
     return _norm(lo, hi, K, gap)
 
 
+def _xr(A, B):
+    """Pairwise intersections of two unions of intervals, unsorted (empty: lo > hi)."""
+    lo = jnp.maximum(A[0][:, None], B[0][None, :])
+    hi = jnp.minimum(A[1][:, None], B[1][None, :])
+    return lo.ravel(), hi.ravel()
+
+
 def _box(lo, hi, dtype):
     return jnp.asarray([lo], dtype), jnp.asarray([hi], dtype)
 
@@ -163,17 +170,19 @@ def _permission_single(R, p, P: ArmParams, K: int):
     cols = [_iadd(_imul(A[0, j], *lam2), _imul(A[1, j], *lam), (A[2, j], A[2, j]))
             for j in range(3)]
     (al, ah), (bl, bh), (gl, gh) = cols
+    # every set below is a union of (possibly overlapping) intervals; intersections distribute
+    # over the unions, so only the final result is sorted and merged (one sort per target)
     # V1 (4.57)
-    v1a = _inter(_inter(_sqi(-al, -bl, -gl), _sqi(ah, bh, gh), 4), _box(0.0, 1.0, dt), 4)
-    v1b = _inter(_inter(_sqi(-al, -bh, -gl), _sqi(ah, bl, gh), 4), _box(-1.0, 0.0, dt), 4)
-    V1 = _norm(jnp.concatenate([v1a[0], v1b[0]]), jnp.concatenate([v1a[1], v1b[1]]), 8)
+    v1a = _xr(_xr(_sqi(-al, -bl, -gl), _sqi(ah, bh, gh)), _box(0.0, 1.0, dt))
+    v1b = _xr(_xr(_sqi(-al, -bh, -gl), _sqi(ah, bl, gh)), _box(-1.0, 0.0, dt))
+    V1 = (jnp.concatenate([v1a[0], v1b[0]]), jnp.concatenate([v1a[1], v1b[1]]))
     # V2 (4.58-4.60): sin^2 over Theta2
     c22l, c22h = _cos_image(2 * lo[2], 2 * hi[2])
     wl, wh = 0.5 * (1 - c22h), 0.5 * (1 - c22l)
-    V2 = _inter(_inter(_sqi(alpha + wl, beta, gamma - wl), _sqi(-alpha - wh, -beta, wh - gamma), 4),
-                _box(-1.0, 1.0, dt), 4)
+    V2 = _xr(_xr(_sqi(alpha + wl, beta, gamma - wl), _sqi(-alpha - wh, -beta, wh - gamma)),
+             _box(-1.0, 1.0, dt))
     V3 = _cos_image(lo[3], hi[3])
-    V = _inter(_inter(V1, V2, 8), (V3[0][None], V3[1][None]), 8)
+    V = _xr(_xr(V1, V2), (V3[0][None], V3[1][None]))
     # U_i = [a - b v_h, a - b v_l] (b > 0), clipped to [-1, 1]; zeta = asin
     a = (rho2 - l2) / (2 * a0 * r_s)
     b = d2 * d4 / (a0 * r_s)
@@ -191,7 +200,7 @@ def _permission_single(R, p, P: ArmParams, K: int):
     # copies one turn up and down: Theta0 may extend beyond [-pi, pi]
     slo = jnp.concatenate([clo - 2 * np.pi, clo, clo + 2 * np.pi])
     shi = jnp.concatenate([chi - 2 * np.pi, chi, chi + 2 * np.pi])
-    circle = _norm(slo, shi, 3 * clo.size)
+    circle = (slo, shi)
     # target on the shoulder-pan axis (r = 0): phi does not enter c3; keep Theta0 when V is
     # not empty
     anyv = jnp.any(V[0] <= V[1])
