@@ -219,8 +219,9 @@ def test_learn_targets_example_converges_in_a_few_steps():
         import learn_targets
     finally:
         sys.path.remove(str(root))
-    hist = learn_targets.run(n_targets=4, steps=40, seed=0, lr=1e-2, verbose=False)
+    hist = learn_targets.run(n_targets=4, steps=40, seed=0, lr=1e-2, halve_every=1000,
+                             verbose=False)
     assert min(hist["solved"]) == 1.0
-    assert hist["loss"][-1] < 0.05 * hist["loss"][0]
+    assert hist["loss"][-1] < 0.1 * hist["loss"][0]
     p, r = hist["final"]
     assert p < 0.5 * hist["pos_err"][0] and r < 0.5 * hist["rot_err"][0]

@@ -36,7 +36,7 @@ import optax
 import jaxik
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from learn_targets import SEEDS, pose, well_conditioned  # noqa: E402  (shared helpers)
+from learn_targets import SEEDS, pose, tolerances, well_conditioned  # noqa: E402
 
 OUT = pathlib.Path(__file__).resolve().parents[1] / "out" / "examples"
 #: the tool the measurements were taken with (unknown to the calibration)
@@ -60,9 +60,10 @@ def measurements(chain, n_poses: int, seed: int):
 
 def make_step(chain, q_cmd, T_meas, tx):
     q_cmd, T_meas = jnp.asarray(q_cmd), jnp.asarray(T_meas)
+    tol = tolerances()
 
     def loss_fn(phi):
-        res = jaxik.solve(with_tool(chain, phi), T_meas, q0=q_cmd, seeds=SEEDS)
+        res = jaxik.solve(with_tool(chain, phi), T_meas, q0=q_cmd, seeds=SEEDS, **tol)
         err = jnp.where(res.success[:, None], res.q - q_cmd, 0.0)
         return jnp.mean(jnp.sum(err * err, axis=-1)), res
 

@@ -39,6 +39,13 @@ OUT = pathlib.Path(__file__).resolve().parents[1] / "out" / "examples"
 SEEDS = "restart:1"
 
 
+def tolerances() -> dict:
+    """Solve tolerances: 1e-10 m / rad in float64 (the recovered poses cannot be more accurate
+    than the solutions they are fitted through; the default 1e-6 leaves a floor of ~1e-6),
+    the float32 defaults otherwise."""
+    return dict(pos_tol=1e-10, rot_tol=1e-10) if jax.config.jax_enable_x64 else {}
+
+
 def pose(theta):
     """``T(theta) (..., 4, 4)`` from ``theta (..., 6) = (p, rotation vector)``."""
     R = jaxik.rotations.exp(theta[..., 3:])
@@ -82,10 +89,11 @@ def make_step(chain, q_obs, tx, line_search=False):
     """The jitted training step ``(theta, opt_state, q_start) -> (theta, opt_state, q, loss,
     solved)``."""
     q_obs = jnp.asarray(q_obs)
+    tol = tolerances()
 
     def loss_fn(theta, q_start):
         # an unsolved target keeps its (best visited) q in the loss, with a zero gradient
-        res = jaxik.solve(chain, pose(theta), q0=q_start, seeds=SEEDS)
+        res = jaxik.solve(chain, pose(theta), q0=q_start, seeds=SEEDS, **tol)
         err = res.q - q_obs
         return jnp.mean(jnp.sum(err * err, axis=-1)), res
 
@@ -111,23 +119,25 @@ def errors(theta, theta_true):
     return float(dp.mean()), float(np.arccos(c).mean())
 
 
-def optimizer(name: str, lr: float, steps: int):
-    """``("adam", lr)``: Adam with the rate halved every quarter of the steps; ``"lbfgs"``:
+def optimizer(name: str, lr: float, halve_every: int):
+    """``"adam"``: Adam at rate ``lr``, halved every ``halve_every`` steps; ``"lbfgs"``:
     optax's L-BFGS with its zoom line search (``lr`` unused)."""
     if name == "lbfgs":
         return optax.lbfgs(), True
     if name == "adam":
-        return optax.adam(optax.exponential_decay(lr, transition_steps=max(steps // 4, 1),
+        return optax.adam(optax.exponential_decay(lr, transition_steps=max(halve_every, 1),
                                                   decay_rate=0.5)), False
     raise ValueError(f"optimizer must be 'adam' or 'lbfgs', got {name!r}")
 
 
-def run(n_targets=16, steps=300, seed=0, lr=1e-2, robot="puma", opt="adam", verbose=True):
-    """Train; returns the history (``loss``, ``pos_err``, ``rot_err``, ``solved`` per step,
-    ``compile_s`` and ``step_ms``)."""
+def run(n_targets=16, steps=300, seed=0, lr=1e-2, robot="puma", opt="adam", halve_every=None,
+        verbose=True):
+    """Train (``halve_every``: Adam's rate halves every so many steps, default a quarter of
+    the steps); returns the history (``loss``, ``pos_err``, ``rot_err``, ``solved`` per step),
+    ``final`` errors, ``compile_s`` and ``step_ms``."""
     chain = jaxik.load_robot(robot)
     q_obs, theta_true, theta0 = problem(chain, n_targets, seed)
-    tx, line_search = optimizer(opt, lr, steps)
+    tx, line_search = optimizer(opt, lr, halve_every or steps // 4)
     step = make_step(chain, q_obs, tx, line_search)
     theta = jnp.asarray(theta0)
     opt_state = tx.init(theta)
