@@ -134,9 +134,6 @@ class Trajectory:
         for one trajectory (``index`` selects it from a batch). Needs matplotlib (the ``plot``
         extra); returns the figure."""
         try:
-            import matplotlib
-            if fig is None:
-                matplotlib.use(matplotlib.get_backend())
             import matplotlib.pyplot as plt
         except ImportError as err:  # pragma: no cover - depends on the environment
             raise ImportError("Trajectory.plot needs matplotlib: pip install 'jaxik[plot]'") from err
