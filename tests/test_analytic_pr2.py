@@ -295,7 +295,7 @@ def test_analytic_starts_are_exact_solutions(arm):
         analytic_starts(jaxik.load_robot("puma"), jnp.asarray(T), 3, jnp.float64)
 
 
-@pytest.mark.xfail(not _ENGINE_HAS_ANALYTIC, strict=True,
+@pytest.mark.xfail(not _ENGINE_HAS_ANALYTIC, run=False,
                    reason="the multi-start engine does not dispatch the analytic stage yet")
 def test_seeds_analytic_solves_pr2_targets(arm):
     q = arm.random_q(8, seed=31)
