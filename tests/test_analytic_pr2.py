@@ -5,7 +5,6 @@ References are independent: the chain's DH forward kinematics, a numpy transcrip
 hand formulas (A.4)-(A.6) (with the corrected e51), central finite differences of the closed
 form, and brute-force scans over phi."""
 
-import inspect
 
 import jax
 import jax.numpy as jnp
@@ -14,12 +13,10 @@ import pytest
 
 import jaxik
 from jaxik.analytic import pr2
-from jaxik.multistart import engine
 from jaxik.multistart.starts import analytic_starts
 
 D = np.deg2rad
 Q_TABLE = D([-28, 126, -45.6, 78, 36, 78, 36])   # wrist pose of the Table 6.5 target
-_ENGINE_HAS_ANALYTIC = "analytic" in inspect.getsource(engine._Run.stage)
 
 
 @pytest.fixture(scope="module")
@@ -295,8 +292,6 @@ def test_analytic_starts_are_exact_solutions(arm):
         analytic_starts(jaxik.load_robot("puma"), jnp.asarray(T), 3, jnp.float64)
 
 
-@pytest.mark.xfail(not _ENGINE_HAS_ANALYTIC, run=False,
-                   reason="the multi-start engine does not dispatch the analytic stage yet")
 def test_seeds_analytic_solves_pr2_targets(arm):
     q = arm.random_q(8, seed=31)
     T = np.asarray(jaxik.fk(arm, q))

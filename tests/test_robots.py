@@ -9,6 +9,7 @@ EXPECTED = {  # name: (dof, rows)
     "puma": (6, 6), "pa10": (7, 7), "exo": (9, 15), "pr2_right_arm": (7, 7), "pr2_left_arm": (7, 7),
     "pr2": (18, 18), "pr2_right_arm_free_base": (11, 11), "pr2_left_arm_free_base": (11, 11),
     "panda": (7, 7), "ur5": (6, 6), "ur5e": (6, 6), "iiwa14": (7, 7),
+    "pr2_right_arm_magiks": (7, 7),
 }
 
 

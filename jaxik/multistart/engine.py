@@ -33,7 +33,7 @@ from ..solvers.residual import metric_size
 from ..solvers.result import IKResult
 from .pick import merge_stage, pick, score, select_rows, stack_trials
 from .plan import Plan, Stage
-from .starts import midpose_core, random_starts
+from .starts import analytic_starts, midpose_core, random_starts
 
 __all__ = ["run_plan", "race_configs"]
 
@@ -135,6 +135,9 @@ class _Run:
             ok = r.success & active
             return r._replace(success=ok, trial=jnp.where(ok, wp, -1).astype(i32),
                               n_trials=active.astype(i32), stage=jnp.where(ok, 0, -1).astype(i32))
+        if st.kind == "analytic":  # closed-form solutions at K redundancy values (PR2 arms)
+            starts = analytic_starts(self.chain, T, st.k, dtype, q0)
+            return self.trials(self.parallel_cfg(), T, starts, active, True)
         if st.kind == "kdtree":
             starts = self.runner.kdtree_starts(self.index, T, st.k, active)
         else:
