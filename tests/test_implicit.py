@@ -51,6 +51,16 @@ def _tangent(T, d):
     return dT
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _quick_compiles():
+    """This module compiles a few whole programs (solve + backward pass) that run for
+    milliseconds: XLA's optimisation passes would cost most of the module's time."""
+    before = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", True)
+    yield
+    jax.config.update("jax_disable_most_optimizations", before)
+
+
 @pytest.fixture(scope="module")
 def puma():
     return jaxik.load_robot("puma")

@@ -79,8 +79,8 @@ def tool_errors(phi):
     """Translation error (m) and rotation angle (rad) of the tool estimate ``phi``."""
     A = np.asarray(pose(jnp.asarray(phi)))
     B = np.asarray(pose(jnp.asarray(TOOL_TRUE)))
-    c = np.clip((np.trace(A[:3, :3] @ B[:3, :3].T) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), float(np.arccos(c))
+    angle = np.linalg.norm(np.asarray(jaxik.rotations.log(A[:3, :3] @ B[:3, :3].T)))
+    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), float(angle)
 
 
 def run(n_poses=16, steps=300, seed=0, lr=5e-3, robot="puma", verbose=True):

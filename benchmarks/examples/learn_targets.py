@@ -115,8 +115,8 @@ def errors(theta, theta_true):
     Ta, Tb = np.asarray(pose(jnp.asarray(theta))), np.asarray(pose(jnp.asarray(theta_true)))
     dp = np.linalg.norm(Ta[:, :3, 3] - Tb[:, :3, 3], axis=-1)
     Rr = np.einsum("nij,nkj->nik", Ta[:, :3, :3], Tb[:, :3, :3])
-    c = np.clip((np.trace(Rr, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    return float(dp.mean()), float(np.arccos(c).mean())
+    angle = np.linalg.norm(np.asarray(jaxik.rotations.log(Rr)), axis=-1)  # accurate near 0
+    return float(dp.mean()), float(angle.mean())
 
 
 def optimizer(name: str, lr: float, halve_every: int):
