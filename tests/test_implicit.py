@@ -209,8 +209,8 @@ def test_redundant_pa10_tangent_is_the_pose_tangent_with_minimum_norm():
     qs = np.array([[0.3, -0.4, 0.2, 1.0, -0.5, 0.6, 0.1], [-0.6, 0.5, -0.2, -1.2, 0.4, -0.7, 0.3]])
     T = np.asarray(jaxik.fk(pa10, qs))
     f = lambda TT: jaxik.solve(pa10, TT, q0=qs + 0.01).q  # noqa: E731
-    G = np.asarray(jax.jacrev(f)(jnp.asarray(T)))           # (2, 7, 2, 4, 4)
-    q = np.asarray(f(T))
+    q, G = jax.jit(lambda TT: (f(TT), jax.jacrev(f)(TT)))(jnp.asarray(T))
+    q, G = np.asarray(q), np.asarray(G)                      # (2, 7), (2, 7, 2, 4, 4)
     J = np.asarray(jaxik.jacobian(pa10, q))                 # geometric Jacobian (2, 6, 7)
     rng = np.random.default_rng(0)
     for i in range(2):
