@@ -51,7 +51,8 @@ def with_tool(chain, phi):
 
 
 def measurements(chain, n_poses: int, seed: int):
-    """Commanded configurations (well-conditioned, middle of the ranges) and the poses the true tool reached."""
+    """Commanded configurations (well-conditioned, middle of the ranges) and the poses the
+    true tool reached."""
     rng = np.random.default_rng(seed)
     q_cmd = well_conditioned(chain, n_poses, rng)
     T_meas = np.asarray(jaxik.fk(with_tool(chain, jnp.asarray(TOOL_TRUE)), q_cmd))

@@ -15,8 +15,9 @@ stays on the branch of the observed configuration; the first one starts from ``q
         [--optimizer adam|lbfgs]
 
 prints the loss and the position / rotation errors of the recovered targets, and writes
-``benchmarks/out/examples/learn_targets_<optimizer>.png`` when matplotlib is installed. The robot is PUMA
-(6 dof, non-redundant: a locally unique solution, so the answer is the true pose).
+``benchmarks/out/examples/learn_targets_<optimizer>.png`` when matplotlib is installed. The
+robot is PUMA (6 dof, non-redundant: a locally unique solution, so the answer is the true
+pose).
 """
 
 from __future__ import annotations
