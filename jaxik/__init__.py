@@ -1,12 +1,14 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import kdtree, metrics, multistart, rotations
+from . import analytic, control, kdtree, metrics, multistart, rotations
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
                          solve, solve_batch)
 from .solvers.lm import DEFAULT_CONFIG
 from .solvers import IKResult, SolverConfig, Status
+from .solvers.implicit import solution_jacobian
+from .control import ControlConfig, Trajectory, generate, track
 from .kinematics import (
     ee_poses,
     fk,
@@ -20,6 +22,13 @@ from .kinematics import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "analytic",
+    "control",
+    "track",
+    "generate",
+    "Trajectory",
+    "ControlConfig",
+    "solution_jacobian",
     "kdtree",
     "metrics",
     "rotations",
