@@ -9,7 +9,7 @@ memory-mapped ``.npy`` (float64, (n, 4, 4); 128 bytes a target) without ever hol
 all. Then a fresh subprocess runs ``solve_stream`` on them into one parquet file (jaxik's
 default solver, float64) with its progress line on stderr, and reports its wall time, rate
 (compilation included: one compile for the full chunks, one more for a last short chunk) and
-peak resident memory (``ru_maxrss`` of that process: jax, the compiled programs and one chunk;
+peak resident memory (``VmHWM`` of that process: jax, the compiled programs and one chunk;
 the writer's memory-mapped pages are not in it). Then the output is checked row group by row
 group (bounded memory): every target index exactly once, in order, and the success share.
 """
@@ -30,6 +30,15 @@ sys.path.insert(0, ROOT)
 
 
 def rss_mb() -> float:
+    """Peak resident memory of this process in MB: ``VmHWM`` (Linux; reset by ``exec``, unlike
+    ``ru_maxrss``, which a child inherits from its parent's peak), else ``ru_maxrss``."""
+    try:
+        with open("/proc/self/status") as f:
+            for ln in f:
+                if ln.startswith("VmHWM:"):
+                    return int(ln.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
 
@@ -103,7 +112,7 @@ def main() -> None:
     dt = s["seconds"]
     print(f"stream: {s['n']:,} targets in {dt:.1f} s ({s['n'] / dt:,.0f} solves/s, compilation "
           f"included), {s['chunks']} chunks, success {100 * s['solved'] / s['n']:.3f} %")
-    print(f"peak RSS of the stream process (ru_maxrss): {s['rss_mb']:,.0f} MB; result "
+    print(f"peak RSS of the stream process (VmHWM): {s['rss_mb']:,.0f} MB; result "
           f"{os.path.getsize(out) / 1e6:,.0f} MB; load {os.getloadavg()[0]:.2f}")
     pf = pq.ParquetFile(out)
     expect, solved = 0, 0
