@@ -74,10 +74,12 @@ def runs(tmp_path_factory):
     np.savez(d / "t.npz", T=T)
     base = dict(os.environ, JAX_PLATFORMS="cpu",
                 PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    base.pop("XLA_FLAGS", None)
+    flags = " ".join(f for f in base.get("XLA_FLAGS", "").split()   # keep the suite's flags
+                     if "xla_force_host_platform_device_count" not in f)
+    base["XLA_FLAGS"] = flags
     procs = {"devices": subprocess.Popen(
         [sys.executable, "-c", DEVICES_SCRIPT, str(d / "t.npz"), str(d / "dev.npz")],
-        env=dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=4"),
+        env=dict(base, XLA_FLAGS=(flags + " --xla_force_host_platform_device_count=4").strip()),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)}
     port = _free_port()
     for i in range(2):
