@@ -1,6 +1,6 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import analytic, control, kdtree, metrics, multistart, rotations
+from . import analytic, control, distributed, kdtree, metrics, multistart, rotations, stream
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
@@ -9,6 +9,8 @@ from .solvers.lm import DEFAULT_CONFIG
 from .solvers import IKResult, SolverConfig, Status
 from .solvers.implicit import solution_jacobian
 from .control import ControlConfig, Trajectory, generate, track
+from .distributed import solve_batch_on_devices, solve_sharded
+from .stream import solve_stream
 from .kinematics import (
     ee_poses,
     fk,
@@ -29,6 +31,11 @@ __all__ = [
     "Trajectory",
     "ControlConfig",
     "solution_jacobian",
+    "distributed",
+    "stream",
+    "solve_sharded",
+    "solve_batch_on_devices",
+    "solve_stream",
     "kdtree",
     "metrics",
     "rotations",

@@ -36,7 +36,7 @@ import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from .chain import Chain
-from .multistart.api import POOL_CHUNK, even_split, pieces, solve
+from .multistart.api import DEVICE_HANDLERS, POOL_CHUNK, even_split, pieces, solve
 from .solvers.inputs import check_targets, is_concrete
 from .solvers.result import IKResult
 
@@ -365,3 +365,8 @@ def process_share(n: int, chunk: int = 1, *, index: int | None = None,
         return 0, 0
     a, b = even_split(chunks, int(count))[index]
     return min(a * chunk, n), min(b * chunk, n)
+
+
+# jaxik.solve / jaxik.solve_batch hand sharded targets and device lists to this module
+DEVICE_HANDLERS.update(is_sharded=is_sharded, solve_sharded=solve_sharded,
+                       solve_batch_on_devices=solve_batch_on_devices)

@@ -43,7 +43,11 @@ res = D.solve_sharded(chain, Ts)
 jax.block_until_ready(res)
 again = D.solve_sharded(chain, jax.device_put(T[::-1].copy(), sh))   # new values: no retrace
 jax.block_until_ready(again)
-info = dict(n_devices=len(devs), traces=D.TRACE_COUNT["sharded"],
+traces = D.TRACE_COUNT["sharded"]
+api = jaxik.solve(chain, Ts)          # the public entry hands sharded targets over
+api_devices = jaxik.solve_batch(chain, T, devices=devs[:2], chunk_size=%d)
+info = dict(n_devices=len(devs), traces=traces,
+            api_sharded=all(x.sharding == y.sharding for x, y in zip(api, res)),
             specs=sorted({str(x.sharding.spec) for x in res}),
             same_mesh=all(x.sharding.mesh == mesh for x in res),
             shard_devices=[[s.device.id, s.index[0].start] for s in res.q.addressable_shards],
@@ -55,9 +59,11 @@ for f in res._fields:
     arrays["sharded_" + f] = np.asarray(getattr(res, f))
     arrays["ref_" + f] = np.concatenate([np.asarray(getattr(r, f)) for r in ref])
     arrays["on_" + f] = np.asarray(getattr(on, f))
+    arrays["api_" + f] = np.asarray(getattr(api, f))
+    arrays["apidev_" + f] = np.asarray(getattr(api_devices, f))
 np.savez(out, **arrays)
 print(json.dumps(info))
-""" % (SHARD, SHARD, SHARD)
+""" % (SHARD, SHARD, SHARD, SHARD)
 
 
 def _free_port() -> int:
@@ -139,6 +145,15 @@ def test_sharded_result_equals_single_device_and_stays_sharded(runs):
 
 def test_pieces_on_two_devices_equal_single_device(runs):
     _compare(_fields(runs["a"], "on_"), _fields(runs["a"], "ref_"), "solve_batch_on_devices")
+
+
+def test_public_entry_points_take_sharded_targets_and_devices(runs):
+    """jaxik.solve hands sharded targets to solve_sharded (same sharding, same answer) and
+    jaxik.solve_batch(devices=...) runs solve_batch_on_devices."""
+    a = runs["a"]
+    assert runs["info"]["api_sharded"]
+    _compare(_fields(a, "api_"), _fields(a, "sharded_"), "jaxik.solve on sharded targets")
+    _compare(_fields(a, "apidev_"), _fields(a, "on_"), "jaxik.solve_batch(devices=...)")
 
 
 def test_two_processes_union_equals_single_process(runs):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxik
-from jaxik.multistart import pool
+from jaxik.multistart import entry, pool
 from jaxik.solvers import lm
 from jaxik.solvers.residual import error_jacobian, resolve_metric
 from jaxik.solvers.result import Status
@@ -125,8 +125,10 @@ def test_solve_and_solve_batch_agree_and_a_new_target_set_compiles_nothing(puma)
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
     before = pool.TRACE_COUNT["pool"]
     c = jaxik.solve_batch(puma, _targets(puma, 20, 103))
+    entry_before = entry.TRACE_COUNT["entry"]
     d = jaxik.solve_batch(puma, _targets(puma, 17, 104))   # the same padded size (32)
     assert pool.TRACE_COUNT["pool"] == before
+    assert entry.TRACE_COUNT["entry"] == entry_before      # padded on the host: no new program
     assert np.asarray(c.success).mean() > 0.9 and np.asarray(d.success).mean() > 0.9
 
 

@@ -108,11 +108,11 @@ def _config(args):
 
 
 def _read_paths(path):
-    from .targets import _np_load, load_targets, quat_to_matrix
+    from .targets import np_load, load_targets, quat_to_matrix
     low = str(path).lower()
     try:
         if low.endswith((".npy", ".npz")):
-            z = _np_load(path)
+            z = np_load(path)
             if hasattr(z, "files"):
                 with z:
                     key = next((k for k in ("poses", "T", "path") if k in z.files), z.files[0])

@@ -113,7 +113,7 @@ def _read_csv(path: str) -> np.ndarray:
     return np.asarray(rows)
 
 
-def _np_load(path: str):
+def np_load(path: str):
     import zipfile
 
     try:
@@ -128,7 +128,7 @@ def load_targets(path: str) -> np.ndarray:
     low = str(path).lower()
     try:
         if low.endswith(".npz"):
-            z = _np_load(path)
+            z = np_load(path)
             if not hasattr(z, "files"):
                 raise ValueError(f"{path}: not an npz archive (a .npy file renamed?)")
             with z:
@@ -138,7 +138,7 @@ def load_targets(path: str) -> np.ndarray:
                                      f"targets (or a single array); found {z.files}")
                 A = z[keys[0] if keys else z.files[0]]
         elif low.endswith(".npy"):
-            A = _np_load(path)
+            A = np_load(path)
         elif low.endswith(".csv") or low.endswith(".txt"):
             A = _read_csv(path)
         elif low.endswith(".parquet") or low.endswith(".pq"):

@@ -16,14 +16,13 @@ import numpy as np
 from ..chain import Chain
 from ..solvers import lm
 from ..solvers.config import SolverConfig
-from ..solvers.implicit import implicit_solve
 from ..solvers.inputs import check_int, is_concrete, prepare
 from ..solvers.result import IKResult
 from .engine import run_plan
+from .entry import differentiable, on_device, pool_call, shape_result
+from .restarts import cached_bank
 from .host import HostRunner, empty_result
 from .plan import DEFAULT_SEEDS, Plan, parse_plan
-from .pool import lanes_for, pool_solve
-from .restarts import cached_bank
 from .starts import as_index
 from .traced import TracedRunner
 
@@ -106,75 +105,10 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
     return plan, T, q, cfg, lead, index, seed, ri, ipt
 
 
-def _shape(res: IKResult, lead) -> IKResult:
-    return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
-
-
-def _bucket(n: int) -> int:
-    """Padded batch size of the restart pool (powers of two: few compiled shapes)."""
-    b = 1
-    while b < n:
-        b *= 2
-    return b
-
-
-_DEVICE_CHAINS: dict = {}
-
-
-def _on_device(chain: Chain) -> Chain:
-    """The chain with its arrays on the device, kept per chain object (its numpy arrays would
-    otherwise be copied to the device on every call)."""
-    if not is_concrete(chain):
-        return chain
-    hit = _DEVICE_CHAINS.get(id(chain))
-    if hit is not None and hit[0] is chain:
-        return hit[1]
-    with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
-        dev = jax.device_put(chain)
-    if len(_DEVICE_CHAINS) > 64:
-        _DEVICE_CHAINS.clear()
-    _DEVICE_CHAINS[id(chain)] = (chain, dev)
-    return dev
-
-
-@partial(jax.jit, static_argnames=("lanes", "bucket", "lead"))
-def _pool_entry(chain, cfg, T, q, bank, seed, k, *, lanes: int, bucket: int, lead: tuple):
-    """Pad the targets to ``bucket``, run the pool, cut and reshape: one program per call."""
-    N = T.shape[0]
-    valid = jnp.arange(bucket) < N
-    if bucket != N:
-        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype),
-                                                 (bucket - N, 4, 4))])
-        if q is not None:
-            q = jnp.concatenate([q, jnp.zeros((bucket - N, q.shape[1]), q.dtype)])
-    res = pool_solve(chain, cfg, T, valid, seed, k, q, bank, lanes=lanes)
-    return jax.tree_util.tree_map(lambda x: jnp.reshape(x[:N], lead + x.shape[1:]), res)
-
-
-def _pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
-    """The restart pool on ``T`` (N, 4, 4), padded to a power of two, results shaped
-    ``lead`` (default ``(N,)``). Traced inputs go through :func:`_differentiable`."""
-    N = T.shape[0]
-    B = _bucket(N)
-    bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
-    chain = _on_device(chain)
-    seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
-    k = np.int32(plan.stages[0].k)
-    lead = (N,) if lead is None else tuple(lead)
-    if is_concrete(chain, T, q, cfg, seed):   # nothing to differentiate: the fast path
-        return _pool_entry(chain, cfg, T, q, bank, seed, k, lanes=lanes_for(B), bucket=B,
-                           lead=lead)
-
-    def forward(ch, TT, aux):
-        c, qq, bk, sd, kk = aux
-        return _pool_entry(ch, c, TT, qq, bk, sd, kk, lanes=lanes_for(B), bucket=B, lead=(N,))
-    return _shape(_differentiable(forward, chain, T, (cfg, q, bank, seed, k), cfg), lead)
-
-
-def _differentiable(forward, chain, T, aux, cfg) -> IKResult:
-    """``forward(chain, T, aux)`` with the implicit-function derivative of ``q`` w.r.t. the
-    targets and the chain (:mod:`jaxik.solvers.implicit`); ``aux`` gets none."""
-    return implicit_solve(forward, chain, T, aux, metric=cfg.metric, ee=cfg.ee)
+#: handlers for targets on several devices, installed by :mod:`jaxik.distributed` (a layer
+#: above this one, imported by ``import jaxik``): ``is_sharded``, ``solve_sharded`` and
+#: ``solve_batch_on_devices``
+DEVICE_HANDLERS: dict = {}
 
 
 @partial(jax.jit, static_argnames=("plan",))
@@ -225,21 +159,26 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     NaN; ``q0``, ``seed`` and the config get none. Forward mode (``jax.jvp``) is not defined:
     use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
+    if isinstance(T_target, jax.Array) and not isinstance(T_target, jax.core.Tracer) and \
+            len(T_target.sharding.device_set) > 1 and DEVICE_HANDLERS["is_sharded"](T_target):
+        return DEVICE_HANDLERS["solve_sharded"](
+            chain, T_target, q0, config, seeds=seeds, bank=bank, seed=seed,
+            round_iters=round_iters, iters_per_trial=iters_per_trial, **overrides)
     plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
         chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)
     if T.shape[0] == 0:
-        return _shape(jax.tree_util.tree_map(jnp.asarray,
+        return shape_result(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     if plan.is_restart:
-        return _pool_call(chain, cfg, T, q, seed, plan, tuple(lead))
+        return pool_call(chain, cfg, T, q, seed, plan, tuple(lead))
     args = (cfg, q, index, jnp.asarray(seed, jnp.int32), jnp.asarray(ri, jnp.int32),
             jnp.asarray(ipt, jnp.int32))
     if is_concrete(chain, T, args):
-        return _shape(_solve_core(chain, args[0], T, *args[1:], plan=plan), lead)
+        return shape_result(_solve_core(chain, args[0], T, *args[1:], plan=plan), lead)
 
     def forward(ch, TT, aux):
         return _solve_core(ch, aux[0], TT, *aux[1:], plan=plan)
-    return _shape(_differentiable(forward, chain, T, args, cfg), lead)
+    return shape_result(differentiable(forward, chain, T, args, cfg), lead)
 
 
 #: the default solver splits a batch across workers only into pieces of at least this size
@@ -275,7 +214,8 @@ def even_split(n: int, k: int) -> list:
 def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | None = None,
                 bank=None, seed: int = 0, round_iters: int = 5,
                 iters_per_trial: int | None = None, chunk_size: int | None = None,
-                progress=False, workers: int | None = None, **overrides) -> IKResult:
+                progress=False, workers: int | None = None,
+                devices=None, **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments as
     :func:`solve` (see there).
 
@@ -293,7 +233,17 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     ``progress``: True prints a status line on stderr, a callable receives a dict
     (``done``, ``total``, ``solved``, ``elapsed``, ``running`` lanes) after each piece and
     at most twice a second in between. Must be called outside ``jit``.
+
+    ``devices``: a sequence of ``jax.Device`` (e.g. ``jax.devices()``; on a CPU host the
+    ``--xla_force_host_platform_device_count`` XLA flag makes several): the pieces run on them
+    at once, one thread per device (:func:`jaxik.distributed.solve_batch_on_devices`), with the
+    answer of ``workers=len(devices)`` on one device.
     """
+    if devices is not None:
+        return DEVICE_HANDLERS["solve_batch_on_devices"](
+            chain, T_target, q0, config, devices=devices, seeds=seeds, bank=bank, seed=seed,
+            round_iters=round_iters, iters_per_trial=iters_per_trial, chunk_size=chunk_size,
+            progress=progress, workers=workers, **overrides)
     if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(
             chunk_size, (int, np.integer)) or int(chunk_size) < 1):
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
@@ -310,7 +260,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                          "use jaxik.solve inside jitted code")
     N = T.shape[0]
     if N == 0:
-        return _shape(jax.tree_util.tree_map(jnp.asarray,
+        return shape_result(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     t0 = time.perf_counter()
     state = {"done": 0, "solved": 0, "last": t0}
@@ -336,11 +286,11 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     if plan.is_restart:
         if q is None:  # built once here, not by the worker threads at the same time
             cached_bank(chain, seed, T.dtype, cfg.ee)
-        _on_device(chain)
+        on_device(chain)
 
         def piece(ab):
             a, b = ab
-            r = _pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
+            r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
             return jax.tree_util.tree_map(np.asarray, r)   # waits for the result
 
         bounds = pieces(N, step, int(workers))
@@ -365,7 +315,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     if progress is True:
         print(file=sys.stderr)
     out = jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)), *parts)
-    return _shape(out, lead)
+    return shape_result(out, lead)
 
 
 def multistart_solve(chain: Chain, T_target, strategy: str = "kdtree:10", q0=None,

@@ -1,0 +1,122 @@
+"""The default solver's entry: targets padded to a power-of-two bucket (on the host when they
+are concrete, so every batch size of a bucket shares one compiled program), the restart pool
+(:mod:`jaxik.multistart.pool`) run on them, the result cut and reshaped; traced inputs get the
+implicit-function derivative (:mod:`jaxik.solvers.implicit`)."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..chain import Chain
+from ..solvers.implicit import implicit_solve
+from ..solvers.inputs import is_concrete
+from ..solvers.result import IKResult
+from .plan import Plan
+from .pool import lanes_for, pool_solve
+from .restarts import cached_bank
+
+__all__ = ["pool_call", "differentiable", "shape_result", "bucket_size", "on_device",
+           "TRACE_COUNT"]
+
+#: incremented each time :func:`pool_entry` is traced (a compile of the whole default solve)
+TRACE_COUNT = {"entry": 0}
+
+
+def shape_result(res: IKResult, lead) -> IKResult:
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
+
+
+def bucket_size(n: int) -> int:
+    """Padded batch size of the restart pool (powers of two: few compiled shapes)."""
+    b = 1
+    while b < n:
+        b *= 2
+    return b
+
+
+DEVICE_CHAINS: dict = {}
+
+
+
+def on_device(chain: Chain) -> Chain:
+    """The chain with its arrays on the device, kept per chain object (its numpy arrays would
+    otherwise be copied to the device on every call)."""
+    if not is_concrete(chain):
+        return chain
+    hit = DEVICE_CHAINS.get(id(chain))
+    if hit is not None and hit[0] is chain:
+        return hit[1]
+    with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
+        dev = jax.device_put(chain)
+    if len(DEVICE_CHAINS) > 64:
+        DEVICE_CHAINS.clear()
+    DEVICE_CHAINS[id(chain)] = (chain, dev)
+    return dev
+
+
+@partial(jax.jit, static_argnames=("lanes", "bucket", "lead"))
+def pool_entry(chain, cfg, T, q, bank, seed, k, n, *, lanes: int, bucket: int, lead: tuple):
+    """Pad the targets to ``bucket``, run the pool on the first ``n`` (the rest are padding),
+    cut to ``T``'s length and reshape to ``lead``: one program per call."""
+    TRACE_COUNT["entry"] += 1
+    N = T.shape[0]
+    valid = jnp.arange(bucket) < n
+    if bucket != N:
+        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype),
+                                                 (bucket - N, 4, 4))])
+        if q is not None:
+            q = jnp.concatenate([q, jnp.zeros((bucket - N, q.shape[1]), q.dtype)])
+    res = pool_solve(chain, cfg, T, valid, seed, k, q, bank, lanes=lanes)
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x[:N], lead + x.shape[1:]), res)
+
+
+@partial(jax.jit, static_argnames=("n", "lead"))
+def cut_rows(res, *, n: int, lead: tuple):
+    """The first ``n`` rows of a padded result, reshaped to ``lead`` (a tiny program)."""
+    return jax.tree_util.tree_map(lambda x: jnp.reshape(x[:n], lead + x.shape[1:]), res)
+
+
+def pad_rows(a, rows: int, fill):
+    """A host array padded with copies of ``fill`` to ``rows`` rows."""
+    a = np.asarray(a)
+    pad = np.broadcast_to(np.asarray(fill, a.dtype), (rows - a.shape[0],) + a.shape[1:])
+    return np.concatenate([a, pad])
+
+
+def pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
+    """The restart pool on ``T`` (N, 4, 4), padded to a power of two, results shaped
+    ``lead`` (default ``(N,)``). Concrete targets are padded on the host, so every batch size
+    of a bucket runs the bucket's one compiled program; traced inputs are padded inside the
+    caller's trace and go through :func:`differentiable`."""
+    N = T.shape[0]
+    B = bucket_size(N)
+    bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
+    chain = on_device(chain)
+    seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
+    k = np.int32(plan.stages[0].k)
+    lead = (N,) if lead is None else tuple(lead)
+    if is_concrete(chain, T, q, cfg, seed):   # nothing to differentiate: the fast path
+        if B == N:
+            return pool_entry(chain, cfg, T, q, bank, seed, k, np.int32(N),
+                               lanes=lanes_for(B), bucket=B, lead=lead)
+        T = pad_rows(T, B, np.eye(4))
+        q = None if q is None else pad_rows(q, B, 0.0)
+        res = pool_entry(chain, cfg, T, q, bank, seed, k, np.int32(N), lanes=lanes_for(B),
+                          bucket=B, lead=(B,))
+        return cut_rows(res, n=N, lead=lead)
+
+    def forward(ch, TT, aux):
+        c, qq, bk, sd, kk = aux
+        return pool_entry(ch, c, TT, qq, bk, sd, kk, np.int32(N), lanes=lanes_for(B),
+                           bucket=B, lead=(N,))
+    return shape_result(differentiable(forward, chain, T, (cfg, q, bank, seed, k), cfg), lead)
+
+
+def differentiable(forward, chain, T, aux, cfg) -> IKResult:
+    """``forward(chain, T, aux)`` with the implicit-function derivative of ``q`` w.r.t. the
+    targets and the chain (:mod:`jaxik.solvers.implicit`); ``aux`` gets none."""
+    return implicit_solve(forward, chain, T, aux, metric=cfg.metric, ee=cfg.ee)
