@@ -258,8 +258,9 @@ def section(test: int, out_dir: pathlib.Path, pub_dir: pathlib.Path, comments: d
             pv = pivots(test, ours)
             s.append(pv if pv else comparison(ours, None))
         extra = out_dir / f"test{test:02d}_report.md"  # a test's own side-by-side report
-        if extra.exists():
-            s.append(extra.read_text().strip() + "\n")
+        if extra.exists():  # its own title dropped (the section has one)
+            body = re.sub(r"^## .*\n", "", extra.read_text().strip() + "\n", count=1)
+            s.append(body.strip() + "\n")
         figs = sorted(out_dir.glob(f"test{test:02d}_*.png"))
         if figs:
             s.append("Figures: " + ", ".join(f"[{f.name}]({rel}/{f.name})" for f in figs))
