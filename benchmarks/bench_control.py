@@ -94,18 +94,19 @@ def main(argv=None):
     ap.add_argument("--loop-subset", type=int, default=3, help="paths timed in the loop")
     ap.add_argument("--robots", default="pr2_left_arm,panda")
     ap.add_argument("--qdot-max", type=float, default=2.0, help="joint speed limit (rad/s)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random paths")
     args = ap.parse_args(argv)
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     print(f"# bench_control: {args.n} random S-figure paths x {args.samples} samples per robot, "
           f"one track() call; jax {jax.__version__} on {jax.devices()[0].platform}, "
           f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}, "
-          f"load average {load[0]:.2f}")
+          f"load average {load[0]:.2f}, seed {args.seed}")
     print(f"{'robot':<14} {'compile+1st (s)':>15} {'warm (s)':>9} {'traj/s':>9} "
           f"{'sample-steps/s':>15} {'all samples ok':>15} | {'loop traj/s':>11} "
           f"{'loop steps/s':>12} {'loop ok':>8} {'speed-up':>9}")
     for name in args.robots.split(","):
         chain = jaxik.load_robot(name)
-        P, q0, dt = random_paths(chain, args.n, args.samples)
+        P, q0, dt = random_paths(chain, args.n, args.samples, seed=args.seed)
         tr, first, warm = bench_batch(chain, P, q0, dt, args.qdot_max)
         steps = args.n * (args.samples - 1)
         ok = float(np.mean(np.asarray(tr.success)))
