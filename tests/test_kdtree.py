@@ -63,7 +63,9 @@ def test_query_equals_brute_force(n, dim, k, leaf, rng):
         tree = kd.build(P, leaf_size=leaf, split=split)
         d, i = kd.query(tree, X, k)
         np.testing.assert_array_equal(np.asarray(i), np.asarray(bi))
-        np.testing.assert_array_equal(np.asarray(d), np.asarray(bd))  # bitwise equal
+        # the same distances as brute force to the last bit or two (two compiled programs
+        # may round the same sum differently, e.g. fused multiply-adds)
+        np.testing.assert_allclose(np.asarray(d), np.asarray(bd), rtol=1e-15, atol=0)
         np.testing.assert_array_equal(np.asarray(i), ri)
         np.testing.assert_allclose(np.asarray(d), rd, rtol=1e-12, atol=1e-12)
         assert i.dtype == jnp.int32 and d.shape == (len(X), k)

@@ -79,8 +79,12 @@ def _merge(best_d, best_i, d, idx, k: int, sentinel: int):
     which only comes with an infinite distance). Small tiles of elementwise ops instead of a
     sort, which is slow for tiny arrays on CPU: ``k`` rounds of a lexicographic minimum for
     small ``k``, rank counting (``(k+m)^2`` compares) for large ``k``."""
-    cd = jnp.concatenate([best_d, d])
-    ci = jnp.concatenate([best_i, idx])
+    # one materialised copy of the distances: the equality tests below compare values with
+    # their own minimum, and XLA may otherwise recompute a fused distance expression per
+    # consumer with different rounding (seen with LLVM at optimisation level 0), so that no
+    # entry equals the minimum any more
+    cd, ci = lax.optimization_barrier((jnp.concatenate([best_d, d]),
+                                       jnp.concatenate([best_i, idx])))
     m = cd.shape[0]
     if k <= SELECT_MAX_K:
         big = jnp.iinfo(ci.dtype).max
