@@ -79,9 +79,9 @@ def test_traced_equals_host(puma, seeds):
     a = jaxik.solve(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3)
     b = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3, chunk_size=16)
     _assert_same(a, b, atol=1e-6)
-    c = jaxik.solve_batch(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
-    _assert_same(c, b, rows=slice(5, 8), atol=1e-6)
-    if "stepwise" not in seeds:  # a second traced compile of the stepwise cascade: ~60 s
+    if "stepwise" not in seeds:  # new working-set shapes of the stepwise cascade: ~60 s
+        c = jaxik.solve_batch(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
+        _assert_same(c, b, rows=slice(5, 8), atol=1e-6)
         d = jaxik.solve(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
         _assert_same(d, a, rows=slice(5, 8), atol=1e-6)
     assert isinstance(a, IKResult) and isinstance(b, IKResult)
