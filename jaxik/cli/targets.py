@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..stream.readers import quat_to_matrix, rows_to_poses
+
 __all__ = ["FORMATS", "load_targets", "quat_to_matrix"]
 
 FORMATS = """\
@@ -40,56 +42,6 @@ output files (--out FILE):
   --distributed  each process solves its share (whole chunks) of --targets and writes
         FILE.process-<i>-of-<P>.parquet (jaxik.stream.merge_results joins them)
 """
-
-
-def quat_to_matrix(xyz_wxyz) -> np.ndarray:
-    """(N, 7) rows ``x y z qw qx qy qz`` -> (N, 4, 4) poses (quaternion normalised)."""
-    A = np.asarray(xyz_wxyz, dtype=np.float64)
-    if A.ndim != 2 or A.shape[1] != 7:
-        raise ValueError(f"quaternion rows must have shape (N, 7), got {A.shape}")
-    p, qv = A[:, :3], A[:, 3:]
-    n = np.linalg.norm(qv, axis=1, keepdims=True)
-    if np.any(~(n >= 1e-9)):
-        i = int(np.argmax(~(n[:, 0] >= 1e-9)))
-        raise ValueError(f"row {i + 1}: the quaternion has zero or non-finite norm")
-    w, x, y, z = (qv / n).T
-    R = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
-    T = np.zeros((len(p), 4, 4))
-    T[:, :3, :3] = R
-    T[:, :3, 3] = p
-    T[:, 3, 3] = 1.0
-    return T
-
-
-def _rows_to_poses(A: np.ndarray, what: str) -> np.ndarray:
-    if A.dtype.kind not in "fiu":
-        raise ValueError(f"{what}: expected numbers, got an array of dtype {A.dtype}")
-    A = A.astype(np.float64)
-    if A.shape[:1] == (0,):
-        raise ValueError(f"{what}: no target poses")
-    if A.ndim == 3 and A.shape[1:] == (4, 4):
-        T = A
-    elif A.ndim == 2 and A.shape[1] == 16:
-        T = A.reshape(-1, 4, 4)
-    elif A.ndim == 2 and A.shape[1] == 7:
-        bad = np.nonzero(~np.all(np.isfinite(A), axis=1))[0]
-        if bad.size:
-            raise ValueError(f"{what}: row {bad[0] + 1} has non-finite values")
-        return quat_to_matrix(A)
-    else:
-        raise ValueError(f"{what}: expected (N, 4, 4) poses or rows of 16 (row-major 4x4) or 7 "
-                         f"(x y z qw qx qy qz) values, got an array of shape {A.shape}")
-    bad = np.nonzero(~np.all(np.isfinite(T), axis=(1, 2)))[0]
-    if bad.size:
-        raise ValueError(f"{what}: pose {bad[0] + 1} has non-finite values")
-    bad = np.nonzero(np.max(np.abs(T[:, 3] - [0, 0, 0, 1]), axis=1) > 1e-6)[0]
-    if bad.size:
-        raise ValueError(f"{what}: pose {bad[0] + 1}: the last row of a 4x4 pose must be "
-                         f"0 0 0 1, got {T[bad[0], 3].tolist()}")
-    return T
 
 
 def _read_csv(path: str) -> np.ndarray:
@@ -151,4 +103,4 @@ def load_targets(path: str) -> np.ndarray:
                              f".parquet)")
     except (OSError, UnicodeDecodeError, EOFError) as exc:
         raise ValueError(f"cannot read {path}: {exc}") from None
-    return _rows_to_poses(np.asarray(A), str(path))
+    return rows_to_poses(np.asarray(A), str(path))
