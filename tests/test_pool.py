@@ -78,6 +78,46 @@ def test_lm_residual_and_jacobian_match_the_generic_autodiff_ones(rng):
     np.testing.assert_allclose(J, Jfd, atol=1e-7)
 
 
+def test_closed_form_rotation_jacobian_matches_forward_mode_autodiff_of_the_log(rng):
+    """D = d log((I + [w]x) Re) / dw at w = 0 in closed form (both branches of its
+    coefficient, up to a half turn) against jax.jacfwd through jaxik's own log."""
+    from jaxik.rotations import exp, log
+
+    def dlog_ad(Re):
+        def f(w):
+            W = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+            return log(Re + W @ Re)
+        return jax.jacfwd(f)(jnp.zeros(3))
+
+    for theta in (0.0, 1e-7, 0.03, 0.0999, 0.1001, 0.7, 2.0, 3.0, 3.14):
+        u = rng.normal(size=3)
+        Re = exp(jnp.asarray(theta * u / np.linalg.norm(u)))
+        W = jnp.asarray(rng.normal(size=(3, 5)))
+        phi, DW = lm.log_and_dlog(Re, W)
+        np.testing.assert_allclose(phi, log(Re), atol=1e-15)
+        np.testing.assert_allclose(DW, dlog_ad(Re) @ W, atol=1e-12, err_msg=f"theta {theta}")
+
+
+def test_host_seed_bank_equals_the_traced_one():
+    """The numpy bank (no compile) has the traced bank's configurations bit for bit and its
+    pose features to rounding; the two-reduction nearest lookup is argmin's first index."""
+    from jaxik.multistart import restarts
+    for name in ("pa10", "ur5"):
+        chain = jaxik.load_robot(name)
+        for dtype, tol in ((jnp.float64, 1e-14), (jnp.float32, 2e-6)):
+            a = restarts.make_bank(chain, -3, dtype, 0, 64)
+            b = restarts.host_bank(chain, -3, dtype, 0, 64)
+            assert b[0].dtype == dtype and b[1].dtype == dtype
+            np.testing.assert_array_equal(a[0], b[0])
+            np.testing.assert_allclose(a[1], b[1], atol=tol)
+    T = jnp.asarray(_targets(chain, 40, 2))
+    qb, Fb, nb = restarts.host_bank(chain, 0, jnp.float64, 0, 64)
+    F = np.concatenate([np.asarray(T)[:, :3, 3], restarts.ROT_WEIGHT *
+                        np.asarray(T)[:, :3, :3].reshape(-1, 9)], axis=1)
+    brute = np.argmin(((F[:, None, :] - np.asarray(Fb)[None]) ** 2).sum(-1), axis=1)
+    np.testing.assert_array_equal(restarts.bank_starts((qb, Fb, nb), T), np.asarray(qb)[brute])
+
+
 def test_lm_step_is_the_damped_least_squares_step(rng):
     J = rng.normal(size=(6, 7))
     e = rng.normal(size=6)

@@ -3,8 +3,9 @@
 Random starts come from an integer hash of (``seed``, the target pose's bits, the trial
 number), so a trial's start depends on its target alone, whatever batch the target is in. Trial
 0 starts from the nearest (by pose features) of a small bank of random configurations; the bank
-is built once per chain object, seed and dtype (:func:`cached_bank`), or inside the trace when
-the chain or seed is traced.
+is built once per chain object, seed and dtype (:func:`cached_bank`, on the host in numpy:
+nothing to compile), or inside the trace when the chain or seed is traced (:func:`make_bank`,
+the same hash and forward kinematics in jax).
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..chain import Chain
+from ..chain import PRISMATIC, REVOLUTE, Chain
 from ..kinematics import ee_pose_lane
 
-__all__ = ["BANK_SIZE", "ROT_WEIGHT", "target_hash", "random_start", "make_bank", "cached_bank",
+__all__ = ["BANK_SIZE", "ROT_WEIGHT", "target_hash", "random_start", "make_bank", "host_bank", "cached_bank",
            "bank_starts", "limits"]
 
 #: configurations in the seed bank of trial 0
@@ -68,7 +69,65 @@ def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE
     return qb, Fb, jnp.sum(Fb * Fb, axis=1)
 
 
-_make_bank_jit = jax.jit(make_bank, static_argnums=(2, 3, 4))
+# ---------------------------------------------------------------------- the bank on the host
+def _mix_np(x):
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(0x7FEB352D)
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(0x846CA68B)
+    return x ^ (x >> np.uint32(16))
+
+
+def _np_ee_poses(chain: Chain, q, ee: int):
+    """End-effector poses (B, 4, 4) of configurations ``q`` (B, dof) in float64 numpy, the
+    row recursion of :mod:`jaxik.kinematics` (``X_i = X_parent post_parent pre_i M_i(q)``)."""
+    pre, post = np.asarray(chain.pre, np.float64), np.asarray(chain.post, np.float64)
+    base = np.asarray(chain.base, np.float64)
+    B = q.shape[0]
+    frames = []
+    qi = chain.q_index
+    for i, (kind, parent) in enumerate(zip(chain.kinds, chain.parents)):
+        A = np.broadcast_to(base @ pre[i], (B, 4, 4)) if parent < 0 else \
+            frames[parent] @ (post[parent] @ pre[i])
+        if kind == REVOLUTE:
+            c, s = np.cos(q[:, qi[i]]), np.sin(q[:, qi[i]])
+            M = np.array(A)
+            M[:, :, 0] = c[:, None] * A[:, :, 0] + s[:, None] * A[:, :, 1]
+            M[:, :, 1] = c[:, None] * A[:, :, 1] - s[:, None] * A[:, :, 0]
+        elif kind == PRISMATIC:
+            M = np.array(A)
+            M[:, :, 3] = A[:, :, 3] + q[:, qi[i], None] * A[:, :, 2]
+        else:
+            M = A
+        frames.append(M)
+    tools = np.asarray(chain.tools, np.float64)
+    row = chain.ee_rows[ee]
+    if row < 0:
+        return np.broadcast_to(base @ tools[ee], (B, 4, 4))
+    return frames[row] @ (post[row] @ tools[ee])
+
+
+def host_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
+    """:func:`make_bank` computed on the host with numpy (the same integer hash, so the same
+    configurations up to the last bit of the float arithmetic; the features by a float64
+    numpy forward kinematics): no program to compile, which is most of a first call's bank
+    cost."""
+    dt = np.dtype(jnp.dtype(dtype).name)
+    _, _, slo, shi, _, _ = limits(chain, dtype)
+    slo, shi = np.asarray(slo), np.asarray(shi)
+    with np.errstate(over="ignore"):
+        hb = _mix_np(np.uint32((int(seed) + 0x5BD1E995) % 2 ** 32))
+        idx = np.arange(bank_size, dtype=np.uint32)
+        g = _mix_np(hb ^ (idx * np.uint32(0x85EBCA6B)))
+        j = np.arange(slo.shape[0], dtype=np.uint32)
+        u = (_mix_np(g[:, None] ^ (j[None, :] * np.uint32(0xC2B2AE35) + np.uint32(1)))
+             >> np.uint32(8)).astype(dt)
+    qb = (slo + (u * dt.type(1.0 / 16777216.0)) * (shi - slo)).astype(dt)
+    T = _np_ee_poses(chain, qb.astype(np.float64), ee)
+    Fb = np.concatenate([T[:, :3, 3], ROT_WEIGHT * T[:, :3, :3].reshape(-1, 9)], axis=1).astype(dt)
+    return jnp.asarray(qb), jnp.asarray(Fb), jnp.asarray(np.sum(Fb * Fb, axis=1))
+
+
 _BANKS: dict = {}
 
 
@@ -82,8 +141,8 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     hit = _BANKS.get(key)
     if hit is not None and hit[0] is chain:
         return hit[1]
-    with jax.ensure_compile_time_eval():  # built now, even inside a caller's trace
-        bank = _make_bank_jit(chain, seed, jnp.dtype(dtype), ee, bank_size)
+    with jax.ensure_compile_time_eval():  # concrete arrays, even inside a caller's trace
+        bank = host_bank(chain, seed, dtype, ee, bank_size)
     if len(_BANKS) > 64:
         _BANKS.clear()
     _BANKS[key] = (chain, bank)
@@ -94,10 +153,15 @@ def bank_starts(bank, T):
     """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof)."""
     qb, Fb, nb = bank
 
+    idx = jnp.arange(qb.shape[0], dtype=jnp.int32)
+
     def nearest(Tc):
         F = _features(Tc)
         d = nb[None, :] - 2.0 * F @ Fb.T
-        return jnp.argmin(d, axis=1)
+        # the first index of the minimum, as two plain reductions (XLA's CPU argmin, a
+        # reduction over (value, index) pairs, measured 5x slower here)
+        m = jnp.min(d, axis=1, keepdims=True)
+        return jnp.min(jnp.where(d <= m, idx[None, :], qb.shape[0]), axis=1)
 
     N = T.shape[0]
     blk = 512

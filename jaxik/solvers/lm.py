@@ -6,12 +6,16 @@ adaptive damping that rejects residual-increasing steps (a Levenberg-Marquardt s
 ``e = (p - p_d, log(R R_d^T))`` (``DiCaCo+ReOrVe(IDTY)``, 5.2.3). For that one configuration the
 residual's Jacobian is taken in task space instead of per joint: the position rows are the
 linear rows of the geometric Jacobian, and the rotation rows are ``D omega`` with ``omega`` its
-angular rows and ``D = d log((I + [w]x) R R_d^T) / dw`` at ``w = 0`` (3x3, by autodiff: three
-forward-mode passes through the log instead of one per joint; analytically it is the inverse
-left Jacobian of SO(3) at the rotation vector). One iteration is then one pass of forward
-kinematics with the geometric Jacobian, a 3x3 product and a 6x6 Cholesky solve.
-``tests/test_pool.py`` checks :func:`evaluate` against the generic autodiff error Jacobian of
-:mod:`jaxik.solvers.residual` and against finite differences, and :func:`step` against the
+angular rows and ``D = d log((I + [w]x) R R_d^T) / dw`` at ``w = 0``, the inverse left
+Jacobian of SO(3) at the rotation vector ``phi`` (angle ``theta``):
+
+    ``D = I - [phi]x / 2 + c(theta) [phi]x^2``,  ``c = 1/theta^2 - cot(theta/2) / (2 theta)``
+
+in closed form from the quaternion the log already computed (``cot(theta/2) = eta/|eps|``;
+a Taylor series below ``theta = 0.1``). One iteration is then one pass of forward kinematics
+with the geometric Jacobian, a 3x3 product and a 6x6 Cholesky solve. ``tests/test_pool.py`` checks :func:`evaluate`
+against the generic autodiff error Jacobian of :mod:`jaxik.solvers.residual`, against finite
+differences and ``D`` against forward-mode autodiff of the log, and :func:`step` against the
 DLS formula in numpy.
 
 All functions act on one lane (no batch axes); :mod:`jaxik.multistart.pool` maps them.
@@ -31,7 +35,7 @@ from ..rotations.so3 import log_from_quat
 from .config import SolverConfig
 from .linalg import damped_solve, dsum
 
-__all__ = ["unsupported", "evaluate", "step", "bounded_step", "project", "LM_METRIC_KEY",
+__all__ = ["unsupported", "evaluate", "log_and_dlog", "step", "bounded_step", "project", "LM_METRIC_KEY",
            "DEFAULT_CONFIG",
            "FLOAT32_TOLERANCES"]
 
@@ -75,25 +79,37 @@ def _log(R):
     return log_from_quat(quat_from_matrix(R))
 
 
-def _dlog(Re):
-    """``d log((I + [w]x) Re) / dw`` at ``w = 0`` (3x3), by forward-mode autodiff: how the
-    rotation-vector residual moves with an angular velocity ``w`` of the end-effector."""
-    def f(w):
-        W = jnp.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]],
-                      dtype=Re.dtype)
-        return _log(Re + W @ Re)
-    return jax.jacfwd(f)(jnp.zeros((3,), Re.dtype))
+def log_and_dlog(Re, W):
+    """``phi = log(Re)`` (3,) and ``D @ W`` for ``W`` (3, k), with ``D = d log((I + [w]x) Re)
+    / dw`` at ``w = 0`` in closed form (module docstring): how the rotation-vector residual
+    moves with angular velocities ``W`` of the end-effector."""
+    qt = quat_from_matrix(Re)
+    phi = log_from_quat(qt)
+    eta, v = qt[0], qt[1:]
+    t2 = dsum(phi * phi)
+    small = t2 < 0.01
+    t = jnp.sqrt(jnp.where(small, 1.0, t2))
+    s = jnp.sqrt(jnp.where(small, 1.0, dsum(v * v)))            # sin(theta/2)
+    series = 1.0 / 12.0 + t2 * (1.0 / 720.0 + t2 * (1.0 / 30240.0 + t2 / 1209600.0))
+    c = jnp.where(small, series, 1.0 / (t * t) - eta / (2.0 * t * s))
+    x, y, z = phi[0], phi[1], phi[2]
+    d = 1.0 - c * t2
+    D = jnp.stack([jnp.stack([d + c * x * x, 0.5 * z + c * x * y, -0.5 * y + c * x * z]),
+                   jnp.stack([-0.5 * z + c * y * x, d + c * y * y, 0.5 * x + c * y * z]),
+                   jnp.stack([0.5 * y + c * z * x, -0.5 * x + c * z * y, d + c * z * z])])
+    return phi, D[:, 0, None] * W[0] + D[:, 1, None] * W[1] + D[:, 2, None] * W[2]
 
 
 def evaluate(chain: Chain, q, R_target, p_target, ee: int = 0):
     """Residual ``e`` (6,), its Jacobian ``J`` (6, dof), the merit ``|e|^2`` and the squared
     position error and rotation angle at ``q``."""
-    J6, T = jacobian_lane(chain, q, ee)
+    J6, T = jax.lax.optimization_barrier(jacobian_lane(chain, q, ee))
     R, p = T[:3, :3], T[:3, 3]
     ep = p - p_target
-    Re = (R[:, None, :] * R_target[None, :, :]).sum(-1)        # R R_d^T
-    phi = _log(Re)
-    Jr = _dlog(Re) @ J6[3:]
+    # R R_d^T as element-wise products and adds (a reduction here becomes a batched dot)
+    Re = R[:, None, 0] * R_target[None, :, 0] + R[:, None, 1] * R_target[None, :, 1] + \
+        R[:, None, 2] * R_target[None, :, 2]
+    phi, Jr = log_and_dlog(Re, J6[3:])
     e = jnp.concatenate([ep, phi])
     J = jnp.concatenate([J6[:3], Jr])
     pe2 = dsum(ep * ep)
