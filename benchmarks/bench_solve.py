@@ -41,12 +41,17 @@ Tables (default: defaults, latency, startup and float32; scaling only with ``--s
   p90, p99 and max ms, success % and verified % of the timed calls.
 * ``startup``: a fresh ``python -c`` subprocess with an empty temporary ``JAXIK_CACHE``
   directory, ``JAX_COMPILATION_CACHE_DIR`` removed from its environment and
-  ``JAX_ENABLE_COMPILATION_CACHE=false``; it imports jax, enables x64, imports jaxik, draws
-  ``--startup-n`` (1000) PA10 targets and runs ``jaxik.solve_batch(chain, T)``. 'wall s' is the
-  parent's ``time.perf_counter`` around ``subprocess.run`` (interpreter start-up and exit
-  included); the child prints its own split from its first statement: 'import s' (jax +
-  jaxik), 'targets s' (load the robot, FK of the targets), 'solve s' (the first solve_batch,
-  compilation included), and its success and verified %.
+  ``JAX_ENABLE_COMPILATION_CACHE=false``, solving ``--startup-n`` (1000) PA10 targets the way a
+  user with a file of target poses would: it imports jax, enables x64, imports jaxik, loads the
+  robot and the targets (an ``.npy`` file the parent wrote: ``jaxik.fk`` of random
+  configurations, seed ``--seed``) and runs ``jaxik.solve_batch(chain, T)``, then prints a line
+  as soon as the answers are in hand. 'to answers s' is the parent's ``time.perf_counter``
+  from starting the process to that line (interpreter start-up, import, compilation and the
+  solve included): the start-up a user waits for. After that line the child re-checks every
+  answer by FK (its 'success %', 'verified %', 'false') and exits; 'process s' is the whole
+  subprocess, that check and interpreter exit included. The child's own split from its first
+  statement: 'import s' (jax + jaxik), 'load s' (robot and targets), 'solve s' (the first
+  solve_batch, compilation included).
 * ``float32`` (``--float32-robots``, default puma, pa10, pr2_right_arm): the same targets as
   the float64 run (reused from the defaults table of the same invocation when it ran, else
   measured here the same way), cast with ``T.astype(np.float32)`` (cold call on the seed + 1000
@@ -341,18 +346,18 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import jaxik
-from jaxik.metrics.success import recheck
 t1 = time.perf_counter()
-n, seed = int(sys.argv[1]), int(sys.argv[2])
 chain = jaxik.load_robot("pa10")
-T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)))
+T = np.load(sys.argv[1])
 t2 = time.perf_counter()
 r = jaxik.solve_batch(chain, T)
 jax.block_until_ready(r)
 t3 = time.perf_counter()
+print("ANSWERS", flush=True)
+from jaxik.metrics.success import recheck
 ok = np.asarray(r.success, bool).reshape(-1)
 passes = recheck(chain, np.asarray(r.q), T, "geodesic", 1e-6, 1e-6, require_in_range=True)
-print(json.dumps(dict(import_s=t1 - t0, targets_s=t2 - t1, solve_s=t3 - t2,
+print(json.dumps(dict(import_s=t1 - t0, load_s=t2 - t1, solve_s=t3 - t2,
                       success_pct=100 * float(ok.mean()),
                       verified_pct=100 * float((ok & passes.reshape(-1)).mean()),
                       false=int(np.sum(ok & ~passes.reshape(-1))),
@@ -375,35 +380,54 @@ def startup_env(cache_dir: str, base=None) -> dict:
 
 def run_startup(n: int, seed: int, timeout: float = 600.0) -> dict:
     """One fresh-process run (see the module docstring); returns the child's split plus
-    ``wall_s``."""
+    ``answers_s`` (process start to the answers) and ``wall_s`` (the whole process)."""
+    chain = jaxik.load_robot("pa10")
+    T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)))
     with tempfile.TemporaryDirectory(prefix="jaxik_startup_") as tmp:
         env = startup_env(tmp)
+        path = str(Path(tmp) / "targets.npy")
+        np.save(path, T)
+        answers = None
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-c", STARTUP_CHILD, str(n), str(seed)], env=env,
-                           capture_output=True, text=True, timeout=timeout, cwd=tmp)
+        p = subprocess.Popen([sys.executable, "-c", STARTUP_CHILD, path], env=env, cwd=tmp,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        lines = []
+        try:
+            for line in p.stdout:
+                if line.strip() == "ANSWERS" and answers is None:
+                    answers = time.perf_counter() - t0
+                lines.append(line)
+            err = p.stderr.read()
+            p.wait(timeout=timeout)
+        finally:
+            if p.poll() is None:
+                p.kill()
         wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise RuntimeError(f"start-up subprocess failed (rc {p.returncode}):\n{p.stderr[-3000:]}")
-    out = json.loads(p.stdout.strip().splitlines()[-1])
+    if p.returncode != 0 or answers is None:
+        raise RuntimeError(f"start-up subprocess failed (rc {p.returncode}):\n{err[-3000:]}")
+    out = json.loads(lines[-1])
+    out["answers_s"] = answers
     out["wall_s"] = wall
     return out
 
 
 def startup_table(args):
     print(f"\nstartup: fresh 'python -c' process, empty JAXIK_CACHE, no persistent "
-          f"compilation cache; imports jax + jaxik, {args.startup_n} PA10 targets (seed "
-          f"{args.seed}), one jaxik.solve_batch(chain, T) with the defaults", flush=True)
+          f"compilation cache; imports jax + jaxik, loads {args.startup_n} PA10 targets (seed "
+          f"{args.seed}) from an .npy file, one jaxik.solve_batch(chain, T) with the "
+          f"defaults", flush=True)
     s = run_startup(args.startup_n, args.seed)
     if Path(s["jaxik_file"]).resolve().parents[1] != _REPO:
         print(f"warning: the child imported {s['jaxik_file']}, not this checkout", flush=True)
-    rows = [("pa10", args.startup_n, s["wall_s"], s["import_s"], s["targets_s"], s["solve_s"],
-             s["success_pct"], s["verified_pct"], s["false"], load1())]
-    cols = [("robot", ""), ("n", "d"), ("wall s", ".2f"), ("import s", ".2f"),
-            ("targets s", ".2f"), ("solve s", ".2f"), ("success %", ".2f"),
+    rows = [("pa10", args.startup_n, s["answers_s"], s["wall_s"], s["import_s"], s["load_s"],
+             s["solve_s"], s["success_pct"], s["verified_pct"], s["false"], load1())]
+    cols = [("robot", ""), ("n", "d"), ("to answers s", ".2f"), ("process s", ".2f"),
+            ("import s", ".2f"), ("load s", ".2f"), ("solve s", ".2f"), ("success %", ".2f"),
             ("verified %", ".2f"), ("false", "d"), ("load", ".2f")]
-    emit(args, "startup", "startup table (wall = whole subprocess, interpreter start and exit "
-         "included)", cols,
-         ["robot", "n", "wall_s", "import_s", "targets_s", "solve_s", "success_pct",
+    emit(args, "startup", "startup table ('to answers': process start to the solved answers, "
+         "interpreter start-up included; 'process': the whole subprocess, the FK re-check and "
+         "exit included)", cols,
+         ["robot", "n", "answers_s", "wall_s", "import_s", "load_s", "solve_s", "success_pct",
           "verified_pct", "false_claims", "load1"], rows)
     return rows
 

@@ -113,8 +113,7 @@ def host_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK
     numpy forward kinematics): no program to compile, which is most of a first call's bank
     cost."""
     dt = np.dtype(jnp.dtype(dtype).name)
-    _, _, slo, shi, _, _ = limits(chain, dtype)
-    slo, shi = np.asarray(slo), np.asarray(shi)
+    slo, shi = _np_start_range(chain, dt)
     with np.errstate(over="ignore"):
         hb = _mix_np(np.uint32((int(seed) + 0x5BD1E995) % 2 ** 32))
         idx = np.arange(bank_size, dtype=np.uint32)
@@ -184,6 +183,20 @@ def _inward(lower, upper, dtype):
         lo = jnp.where(lo.astype(lower.dtype) < lower, jnp.nextafter(lo, jnp.inf), lo)
         hi = jnp.where(hi.astype(upper.dtype) > upper, jnp.nextafter(hi, -jnp.inf), hi)
     return lo, hi
+
+
+def _np_start_range(chain: Chain, dt):
+    """The range of random starts of :func:`limits` in numpy (``dt``), limits rounded
+    inwards as :func:`_inward` does."""
+    limited = np.asarray(chain.limited, bool)
+    lower, upper = np.asarray(chain.lower), np.asarray(chain.upper)
+    lo, hi = lower.astype(dt), upper.astype(dt)
+    if lower.dtype.itemsize > dt.itemsize:
+        lo = np.where(lo.astype(lower.dtype) < lower, np.nextafter(lo, dt.type(np.inf)), lo)
+        hi = np.where(hi.astype(upper.dtype) > upper, np.nextafter(hi, dt.type(-np.inf)), hi)
+    slo = np.where(limited & np.isfinite(lo), lo, -np.pi).astype(dt)
+    shi = np.where(limited & np.isfinite(hi), hi, np.pi).astype(dt)
+    return slo, shi
 
 
 def limits(chain: Chain, dtype):

@@ -51,6 +51,8 @@ def orthonormalize(R, iterations: int = 3, xp=jnp):
     """The nearest rotation to ``R (..., 3, 3)`` by the polar Newton iteration
     ``R <- (R + R^-T) / 2`` (quadratic: 1e-4 -> 1e-8 -> 1e-16); ``R^-T`` from the cofactors.
     ``xp``: the array module (``jax.numpy``, or ``numpy`` for concrete host arrays)."""
+    if xp is np:
+        return _orthonormalize_np(R, iterations)
     for _ in range(iterations):
         c0, c1, c2 = R[..., :, 0], R[..., :, 1], R[..., :, 2]
         k12 = _cross(c1, c2, xp)
@@ -58,6 +60,24 @@ def orthonormalize(R, iterations: int = 3, xp=jnp):
         p = c0 * k12
         det = (p[..., 0] + p[..., 1] + p[..., 2])[..., None, None]
         det = xp.where(det == 0, 1.0, det)
+        R = 0.5 * (R + cof / det)
+    return R
+
+
+_NEXT, _AFTER = [1, 2, 0], [2, 0, 1]
+
+
+def _orthonormalize_np(R, iterations):
+    """:func:`orthonormalize` for numpy arrays with the same floating-point operations in
+    the same order (so the same bits), the three cofactor columns ``c1 x c2``, ``c2 x c0``,
+    ``c0 x c1`` taken at once by index permutations: a few numpy calls per iteration instead
+    of a few dozen (the per-call cost that dominates a single target)."""
+    for _ in range(iterations):
+        P, Q = R[..., :, _NEXT], R[..., :, _AFTER]
+        cof = P[..., _NEXT, :] * Q[..., _AFTER, :] - P[..., _AFTER, :] * Q[..., _NEXT, :]
+        p = R[..., :, 0] * cof[..., :, 0]
+        det = (p[..., 0] + p[..., 1] + p[..., 2])[..., None, None]
+        det = np.where(det == 0, 1.0, det)
         R = 0.5 * (R + cof / det)
     return R
 

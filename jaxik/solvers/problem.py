@@ -9,7 +9,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ..chain import Chain
 from ..kinematics import ee_pose_lane
@@ -57,8 +56,12 @@ class Problem:
         self.require = cfg.in_range_required
         if cfg.method in ("lbfgs", "adam"):
             if cfg.method == "adam":
+                import optax  # only the gradient-descent solvers need it (import time)
+
                 self.tx = optax.adam(cfg.learning_rate)
             else:
+                import optax
+
                 self.tx = optax.lbfgs(memory_size=cfg.lbfgs_memory)
         else:
             self.tx = None
