@@ -1,8 +1,9 @@
 """Starting configurations and limits of the restart pool (:mod:`jaxik.multistart.pool`).
 
 Random starts come from an integer hash of (``seed``, the target pose's bits, the trial
-number), so a trial's start depends on its target alone, whatever batch the target is in. Trial
-0 starts from the nearest (by pose features) of a small bank of random configurations; the bank
+number), so a trial's start depends on its target alone, whatever batch the target is in. The
+first trials start from near configurations (by pose features) of a small bank of random
+configurations (:func:`bank_starts`); the bank
 is built once per chain object, seed and dtype (:func:`cached_bank`, on the host in numpy:
 nothing to compile), or inside the trace when the chain or seed is traced (:func:`make_bank`,
 the same hash and forward kinematics in jax).
@@ -148,15 +149,25 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     return bank
 
 
-def bank_starts(bank, T):
-    """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof)."""
+def bank_starts(bank, T, k: int = 1):
+    """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof);
+    with ``k > 1`` the ``k`` nearest, nearest first (N, k, dof)."""
     qb, Fb, nb = bank
-
     idx = jnp.arange(qb.shape[0], dtype=jnp.int32)
+    # distances in float32 (half the cost of float64 here; a seed needs no more precision)
+    Fb32, nb32 = Fb.astype(jnp.float32), nb.astype(jnp.float32)
 
     def nearest(Tc):
-        F = _features(Tc)
-        d = nb[None, :] - 2.0 * F @ Fb.T
+        F = _features(Tc).astype(jnp.float32)
+        d = nb32[None, :] - 2.0 * F @ Fb32.T
+        if k > 1:   # the nearest of each of k slices of the bank, nearest first
+            B = d.shape[1] // k
+            ds = d[:, :k * B].reshape(d.shape[0], k, B)
+            m = jnp.min(ds, axis=2, keepdims=True)
+            sub = jnp.min(jnp.where(ds <= m, idx[None, None, :B], B), axis=2)
+            cand = sub + (jnp.arange(k, dtype=jnp.int32) * B)[None, :]
+            order = jnp.argsort(m[:, :, 0], axis=1, stable=True)
+            return jnp.take_along_axis(cand, order, axis=1)
         # the first index of the minimum, as two plain reductions (XLA's CPU argmin, a
         # reduction over (value, index) pairs, measured 5x slower here)
         m = jnp.min(d, axis=1, keepdims=True)
@@ -165,12 +176,13 @@ def bank_starts(bank, T):
     N = T.shape[0]
     blk = 512
     if N <= blk:
-        k = nearest(T)
+        nk = nearest(T)
     else:
         pad = (-N) % blk
         Tp = jnp.concatenate([T, jnp.broadcast_to(T[:1], (pad,) + T.shape[1:])]) if pad else T
-        k = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:])).reshape(-1)[:N]
-    return qb[k]
+        nk = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:]))
+        nk = nk.reshape((-1,) + nk.shape[2:])[:N]
+    return qb[nk]
 
 
 # ---------------------------------------------------------------------- limits
