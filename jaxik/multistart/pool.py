@@ -103,7 +103,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     elif bank_size:
         if bank is None:
             bank = make_bank(chain, seed, dtype, ee, bank_size)
-        near = bank_starts(bank, Ts, min(BANK_TRIALS, bank[0].shape[0]))
+        near = bank_starts(bank, Ts, min(BANK_TRIALS, bank[0].shape[0]), valid)
         near = lm.project(near if near.ndim == 3 else near[:, None], lo, hi, wrap_mask)
         first = near[:, 0]
     else:
@@ -135,9 +135,16 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
 
     # the work list of a round: unsolved targets not running first, then running ones
     def rebuild(solved, running):
-        key = jnp.where(solved, 2, jnp.where(running, 1, 0)).astype(i32)
-        order = jnp.argsort(key, stable=True).astype(i32)
-        return order, jnp.sum(key < 2).astype(i32)
+        """The stable order of (unsolved and idle, unsolved and running, solved) and the
+        number of unsolved targets: a stable sort by that key, as three running counts and
+        one scatter (linear in N; a sort of N keys per round measured several times slower)."""
+        k0, k1 = ~solved & ~running, ~solved & running
+        c0, c1, c2 = (jnp.cumsum(x.astype(i32)) for x in (k0, k1, solved))
+        n0, n1 = c0[-1], c1[-1]
+        pos = jnp.where(k0, c0 - 1, jnp.where(k1, n0 + c1 - 1, n0 + n1 + c2 - 1))
+        order = jnp.zeros((N,), i32).at[pos].set(jnp.arange(N, dtype=i32),
+                                                 unique_indices=True)
+        return order, (n0 + n1).astype(i32)
 
     closed0 = ~valid
     order0, R0 = rebuild(closed0, jnp.zeros((N,), bool))

@@ -149,9 +149,11 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     return bank
 
 
-def bank_starts(bank, T, k: int = 1):
+def bank_starts(bank, T, k: int = 1, valid=None):
     """For each target (N, 4, 4), the nearest bank configuration by pose features (N, dof);
-    with ``k > 1`` the ``k`` nearest, nearest first (N, k, dof)."""
+    with ``k > 1`` the nearest of each of ``k`` slices of the bank, nearest first
+    (N, k, dof). ``valid`` (N,): blocks of 512 targets with no valid one are skipped (their
+    rows get bank configuration 0; a padded batch pays nothing for its padding)."""
     qb, Fb, nb = bank
     idx = jnp.arange(qb.shape[0], dtype=jnp.int32)
     # distances in float32 (half the cost of float64 here; a seed needs no more precision)
@@ -180,7 +182,14 @@ def bank_starts(bank, T, k: int = 1):
     else:
         pad = (-N) % blk
         Tp = jnp.concatenate([T, jnp.broadcast_to(T[:1], (pad,) + T.shape[1:])]) if pad else T
-        nk = jax.lax.map(nearest, Tp.reshape((-1, blk) + T.shape[1:]))
+        Tb = Tp.reshape((-1, blk) + T.shape[1:])
+        if valid is None:
+            nk = jax.lax.map(nearest, Tb)
+        else:
+            vb = jnp.concatenate([valid, jnp.zeros((pad,), bool)]).reshape(-1, blk)
+            shape = (blk,) if k == 1 else (blk, k)
+            nk = jax.lax.map(lambda a: jax.lax.cond(
+                jnp.any(a[1]), nearest, lambda _: jnp.zeros(shape, jnp.int32), a[0]), (Tb, vb))
         nk = nk.reshape((-1,) + nk.shape[2:])[:N]
     return qb[nk]
 
