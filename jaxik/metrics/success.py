@@ -348,6 +348,21 @@ def check_tolerances(dtype, pos_tol, rot_tol, name: str = "", scale: float = 1.0
     base (:func:`tolerance_floor`); traced tolerances are not checked. ``name`` prefixes the argument names in the message (e.g. ``"config."``
     gives ``config.pos_tol``). The message suggests float64
     (``jax.config.update("jax_enable_x64", True)`` with float64 targets)."""
+    plain = all(type(v) in (float, int) for v in (pos_tol, rot_tol, scale))
+    key = (jnp.dtype(dtype).name, pos_tol, rot_tol, name, scale) if plain else None
+    if key is not None and key in _TOLERANCES_OK:
+        return
+    _check_tolerances(dtype, pos_tol, rot_tol, name, scale)
+    if key is not None:
+        if len(_TOLERANCES_OK) > 256:
+            _TOLERANCES_OK.clear()
+        _TOLERANCES_OK.add(key)
+
+
+_TOLERANCES_OK: set = set()
+
+
+def _check_tolerances(dtype, pos_tol, rot_tol, name, scale) -> None:
     floors = dict(zip(("pos_tol", "rot_tol"), tolerance_floor(dtype, scale)))
     units = {"pos_tol": "m", "rot_tol": "rad"}
     dt = jnp.dtype(dtype)

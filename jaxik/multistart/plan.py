@@ -39,6 +39,8 @@ compile-time argument of the traced runner; seeds, iteration counts and toleranc
 
 from __future__ import annotations
 
+import functools
+
 import difflib
 import re
 from dataclasses import dataclass
@@ -188,6 +190,13 @@ def parse_plan(strategy) -> Plan:
     if not isinstance(strategy, str):
         raise ValueError(f"seeds must be a strategy string such as 'kdtree:10', got "
                          f"{type(strategy).__name__}")
+    return _parse_text(strategy)
+
+
+@functools.lru_cache(maxsize=256)
+def _parse_text(strategy: str) -> Plan:
+    """:func:`parse_plan` of a string, remembered (plans are immutable; errors are raised
+    every time)."""
     texts = [t.strip() for t in strategy.split(",")]
     if any(not t for t in texts):
         raise ValueError(f"seeds: a cascade is 'A,B' with non-empty stages, got {strategy!r}")

@@ -58,8 +58,25 @@ DEFAULT_CONFIG = SolverConfig(method="dls", reject_divergent=True, joint_limits=
 FLOAT32_TOLERANCES = (2e-6, 6e-6)
 
 
+_UNSUPPORTED: dict = {}
+
+
 def unsupported(cfg: SolverConfig) -> str | None:
-    """Why ``cfg`` is not the configuration this lane computes (None: it is)."""
+    """Why ``cfg`` is not the configuration this lane computes (None: it is); remembered for
+    hashable configs (one entry point call asks twice)."""
+    try:
+        hit = _UNSUPPORTED.get(cfg, False)
+    except TypeError:
+        return _unsupported(cfg)
+    if hit is False:
+        hit = _unsupported(cfg)
+        if len(_UNSUPPORTED) > 256:
+            _UNSUPPORTED.clear()
+        _UNSUPPORTED[cfg] = hit
+    return hit
+
+
+def _unsupported(cfg: SolverConfig) -> str | None:
     key = getattr(cfg.metric, "key", None)
     checks = (
         (cfg.method == "dls", "method must be 'dls'"),
