@@ -99,7 +99,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     hashes = jax.vmap(target_hash, in_axes=(0, None))(Ts, seed)
     near = None
     if q0 is not None:
-        first = jnp.where(jnp.isfinite(q0), q0, 0.0).astype(dtype)
+        first = lm.project(jnp.where(jnp.isfinite(q0), q0, 0.0).astype(dtype), lo, hi,
+                           wrap_mask)
     elif bank_size:
         if bank is None:
             bank = make_bank(chain, seed, dtype, ee, bank_size)
@@ -107,8 +108,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         near = lm.project(near if near.ndim == 3 else near[:, None], lo, hi, wrap_mask)
         first = near[:, 0]
     else:
-        first = jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo, shi))(hashes)
-    first = lm.project(first, lo, hi, wrap_mask)
+        first = lm.project(jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo,
+                                                           shi))(hashes), lo, hi, wrap_mask)
     starts = jax.vmap(random_start, in_axes=(0, 0, None, None))
 
     def trial_starts(g, trial):
