@@ -116,6 +116,19 @@ def test_host_seed_bank_equals_the_traced_one():
                         np.asarray(T)[:, :3, :3].reshape(-1, 9)], axis=1)
     brute = np.argmin(((F[:, None, :] - np.asarray(Fb)[None]) ** 2).sum(-1), axis=1)
     np.testing.assert_array_equal(restarts.bank_starts((qb, Fb, nb), T), np.asarray(qb)[brute])
+    # k slices: each slice's nearest, nearest first (brute force per slice)
+    d = ((F[:, None, :] - np.asarray(Fb)[None]) ** 2).sum(-1).reshape(len(F), 4, 16)
+    per = d.argmin(axis=2) + 16 * np.arange(4)[None, :]
+    ranked = np.take_along_axis(per, np.argsort(d.min(axis=2), axis=1, kind="stable"), axis=1)
+    np.testing.assert_array_equal(restarts.bank_starts((qb, Fb, nb), T, 4), np.asarray(qb)[ranked])
+    # 600 targets: blocks of 512, the second one all padding (skipped: bank entry 0)
+    T6 = jnp.concatenate([T] * 15)
+    valid = np.zeros(600, bool)
+    valid[3] = True
+    got = np.asarray(restarts.bank_starts((qb, Fb, nb), T6, 4, jnp.asarray(valid)))
+    np.testing.assert_array_equal(got[3], np.asarray(qb)[ranked[3]])
+    np.testing.assert_array_equal(got[512:], np.broadcast_to(np.asarray(qb)[0], (88, 4) +
+                                                             qb.shape[1:]))
 
 
 def test_lm_step_is_the_damped_least_squares_step(rng):
