@@ -4,6 +4,7 @@ joined at the end), :func:`part_paths` and :func:`merge_results` (per-process fi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -103,10 +104,8 @@ def merge_results(paths, out_path) -> int:
         t = pf.read_row_group(0, columns=["target"]).column(0)
         firsts.append((int(t[0].as_py()), p))
     firsts.sort()
-    out_path = os.fspath(out_path)
-    tmp = f"{out_path}.tmp-{os.getpid()}"
-    writer, expect, n = None, (firsts[0][0] if firsts else 0), 0
-    try:
+    expect, n = (firsts[0][0] if firsts else 0), 0
+    with _atomic_parquet(os.fspath(out_path)) as writer_for:
         for _, p in firsts:
             pf = pq.ParquetFile(p)
             for g in range(pf.metadata.num_row_groups):
@@ -117,20 +116,36 @@ def merge_results(paths, out_path) -> int:
                                      f"{expect}: a target is missing or duplicated")
                 expect += idx.size
                 n += idx.size
-                if writer is None:
-                    writer = pq.ParquetWriter(tmp, tab.schema)
-                writer.write_table(tab)
-        if writer is None:
+                writer_for(tab.schema).write_table(tab)
+        if n == 0:
             raise ValueError("paths: the result files hold no rows")
-        writer.close()
-        writer = None
-        os.replace(tmp, out_path)
+    return n
+
+
+@contextlib.contextmanager
+def _atomic_parquet(out_path: str):
+    """A parquet file written by row groups under a temporary name beside ``out_path`` and
+    moved into place only when the block completes (removed on any error). Yields
+    ``writer_for(schema)``: the file's writer, opened with ``schema`` on first use."""
+    import pyarrow.parquet as pq
+
+    tmp = f"{out_path}.tmp-{os.getpid()}"
+    open_ = []
+
+    def writer_for(schema):
+        if not open_:
+            open_.append(pq.ParquetWriter(tmp, schema))
+        return open_[0]
+    try:
+        yield writer_for
+        if open_:
+            open_.pop().close()
+            os.replace(tmp, out_path)
     finally:
-        if writer is not None:
-            writer.close()
+        if open_:
+            open_.pop().close()
         if os.path.exists(tmp):
             os.remove(tmp)
-    return n
 
 
 def _finalize(parts_dir, out_path, chunks, manifest):
@@ -138,11 +153,9 @@ def _finalize(parts_dir, out_path, chunks, manifest):
     metadata, checking every target of the range appears once, in order."""
     import pyarrow.parquet as pq
 
-    tmp = f"{out_path}.tmp-{os.getpid()}"
-    writer = None
     expect = manifest["start"]
     solved = 0
-    try:
+    with _atomic_parquet(out_path) as writer_for:
         for k, a, b in chunks:
             tab = pq.read_table(os.path.join(parts_dir, _part_name(k)))
             idx = tab.column("target").to_numpy()
@@ -151,19 +164,10 @@ def _finalize(parts_dir, out_path, chunks, manifest):
                                  f"remove the folder and run again")
             expect = b
             solved += int(np.sum(tab.column("success").to_numpy(zero_copy_only=False)))
-            if writer is None:
-                meta = dict(tab.schema.metadata or {})
-                meta[b"jaxik"] = json.dumps(manifest).encode()
-                writer = pq.ParquetWriter(tmp, tab.schema.with_metadata(meta))
+            meta = dict(tab.schema.metadata or {})
+            meta[b"jaxik"] = json.dumps(manifest).encode()
+            writer = writer_for(tab.schema.with_metadata(meta))
             writer.write_table(tab.replace_schema_metadata(writer.schema.metadata))
-        writer.close()
-        writer = None
-        os.replace(tmp, out_path)
-    finally:
-        if writer is not None:
-            writer.close()
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return solved
 
 
