@@ -257,10 +257,9 @@ def test_one_target_path_equals_the_pool_on_one_lane():
     cfg = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
     for i in range(6):
         a = pool.pool_solve(chain, cfg, jnp.asarray(T[i:i + 1]), jnp.ones(1, bool),
-                            jnp.int32(0), jnp.int32(8), lanes=1)
+                            jnp.int32(0), 8, lanes=1)
         both = jnp.asarray(np.stack([T[i], np.full((4, 4), np.nan)]))
-        b = pool.pool_solve(chain, cfg, both, jnp.ones(2, bool), jnp.int32(0), jnp.int32(8),
-                            lanes=1)
+        b = pool.pool_solve(chain, cfg, both, jnp.ones(2, bool), jnp.int32(0), 8, lanes=1)
         for name, x, y in zip(a._fields, a, b):
             x, y = np.asarray(x)[0], np.asarray(y)[0]
             if name in ("q", "pos_err", "rot_err", "residual_norm"):

@@ -224,8 +224,13 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     With the default solver the pieces run on ``workers`` threads at once (default: one per
     CPU core; one compiled call runs on about one core), and a batch of up to ``chunk_size``
     is split into one piece per worker when each keeps :data:`MIN_PIECE` targets
-    (:func:`pieces`); every piece is the answer :func:`solve` gives for it, so with
-    ``workers=1`` and at most ``chunk_size`` targets the answer is :func:`solve`'s. With a
+    (:func:`pieces`). A target's answer does not depend on the split: every piece is the
+    answer :func:`solve` gives for it, and a target's answer from the restart pool does not
+    depend on the other targets of its piece (the lowest-numbered successful trial of its
+    own fixed sequence of trials, :mod:`jaxik.multistart.pool`), so ``workers``,
+    ``chunk_size`` and the order of the targets change no success, status, trial,
+    iterations or n_trials, and ``q`` at most in the last bits where pieces of other sizes
+    run other compiled programs. With a
     generic-engine strategy (any other config or ``seeds``) only the lanes of unsolved targets
     are scheduled and finished lanes are compacted away, and the answer is :func:`solve`'s
     (identical discrete fields, ``q`` up to last-bit rounding).

@@ -60,8 +60,9 @@ def on_device(chain: Chain) -> Chain:
     return dev
 
 
-@jit(static_argnames=("lanes", "bucket", "lead"))
-def pool_entry(chain, cfg, T, q, bank, seed, k, n, *, lanes: int, bucket: int, lead: tuple):
+@jit(static_argnames=("trials", "lanes", "bucket", "lead"))
+def pool_entry(chain, cfg, T, q, bank, seed, n, *, trials: int, lanes: int, bucket: int,
+               lead: tuple):
     """Pad the targets to ``bucket``, run the pool on the first ``n`` (the rest are padding),
     cut to ``T``'s length and reshape to ``lead``: one program per call."""
     TRACE_COUNT["entry"] += 1
@@ -72,7 +73,7 @@ def pool_entry(chain, cfg, T, q, bank, seed, k, n, *, lanes: int, bucket: int, l
                                                  (bucket - N, 4, 4))])
         if q is not None:
             q = jnp.concatenate([q, jnp.zeros((bucket - N, q.shape[1]), q.dtype)])
-    res = pool_solve(chain, cfg, T, valid, seed, k, q, bank, lanes=lanes)
+    res = pool_solve(chain, cfg, T, valid, seed, trials, q, bank, lanes=lanes)
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x[:N], lead + x.shape[1:]), res)
 
 
@@ -104,24 +105,24 @@ def pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
     bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
     chain = on_device(chain)
     seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
-    k = np.int32(plan.stages[0].k)
+    k = int(plan.stages[0].k)
     lead = (N,) if lead is None else tuple(lead)
     # nothing to differentiate: the fast path (a chain from on_device's store is concrete)
     if (_stored(chain) or is_concrete(chain)) and is_concrete(T, q, cfg, seed):
         if B == N:
-            return pool_entry(chain, cfg, T, q, bank, seed, k, np.int32(N),
-                               lanes=lanes_for(B), bucket=B, lead=lead)
+            return pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
+                              lanes=lanes_for(B), bucket=B, lead=lead)
         T = pad_rows(T, B, np.eye(4))
         q = None if q is None else pad_rows(q, B, 0.0)
-        res = pool_entry(chain, cfg, T, q, bank, seed, k, np.int32(N), lanes=lanes_for(B),
-                          bucket=B, lead=(B,))
+        res = pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
+                         lanes=lanes_for(B), bucket=B, lead=(B,))
         return cut_rows(res, n=N, lead=lead)
 
     def forward(ch, TT, aux):
-        c, qq, bk, sd, kk = aux
-        return pool_entry(ch, c, TT, qq, bk, sd, kk, np.int32(N), lanes=lanes_for(B),
-                           bucket=B, lead=(N,))
-    return shape_result(differentiable(forward, chain, T, (cfg, q, bank, seed, k), cfg), lead)
+        c, qq, bk, sd = aux
+        return pool_entry(ch, c, TT, qq, bk, sd, np.int32(N), trials=k, lanes=lanes_for(B),
+                          bucket=B, lead=(N,))
+    return shape_result(differentiable(forward, chain, T, (cfg, q, bank, seed), cfg), lead)
 
 
 def differentiable(forward, chain, T, aux, cfg) -> IKResult:

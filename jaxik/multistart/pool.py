@@ -24,12 +24,20 @@ Scheduling. ``lanes`` lanes iterate at once. A lane whose trial ends takes the n
 a work list: first every target's trial 0, then, round by round, the next trial of every
 target still unsolved (targets not currently running first; when fewer targets are left than
 lanes are free, each gets several consecutive trials in the round). So lanes never idle while
-work is left, and the last hard targets get many trials in parallel. A target is finished by its
-first successful trial (ties in the same iteration: the lowest trial number); lanes still
-running other trials of it stop. A target no trial solves returns the best configuration any
-of its trials visited (lowest residual). Everything is fixed-shape, so the pool runs under
-``jit`` and ``vmap``. Which trial wins can depend on the other targets of the call (they
-share the lanes); each trial's computation does not.
+work is left, and the last hard targets get many trials in parallel.
+
+One answer per target. A target's trials form a fixed sequence (trial ``t`` starts where the
+target, ``seed`` and ``t`` say, and runs the same iterations wherever it runs), and the answer
+is the lowest-numbered successful trial: a successful trial stops the target's higher trials,
+but the target waits for its lower trials still running (one of them may win instead). A
+target no trial solves returns the best configuration its ``K`` trials visited (lowest
+residual, ties by the lower trial). ``iterations`` and ``n_trials`` count the trials up to the
+winner (all ``K`` without one), what running the trials one after the other would spend. So
+success, status, trial, iterations, n_trials and ``q`` do not depend on the other targets of
+the call, the batch order, the lane count or how :func:`jaxik.solve_batch` splits the batch
+(``q`` bitwise where the same program runs; across programs for other batch sizes, the last
+bits of XLA's rounding may differ). Everything is fixed-shape, so the pool runs under ``jit``
+and ``vmap``.
 """
 
 from __future__ import annotations
@@ -74,7 +82,7 @@ def lanes_for(n: int) -> int:
     return p
 
 
-@jit(static_argnames=("lanes", "bank_size", "stats"))
+@jit(static_argnames=("max_trials", "lanes", "bank_size", "stats"))
 def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=None, bank=None,
                *, lanes: int, bank_size: int = BANK_SIZE, stats: bool = False):
     """Solve targets ``T`` (N, 4, 4) (``valid`` (N,) marks the real ones) with the restart
@@ -118,7 +126,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
             M = near.shape[1]
             q = jnp.where((trial < M)[:, None], near[g, jnp.clip(trial, 0, M - 1)], q)
         return jnp.where((trial == 0)[:, None], first[g], q)
-    K = jnp.asarray(max_trials, jnp.int32)
+    K = int(max_trials)
     ipt = jnp.asarray(cfg.max_iters, jnp.int32)
     lam0 = jnp.asarray(cfg.damping_factor, dtype)
     G = jnp.asarray(cfg.damping_gain, dtype)
@@ -160,10 +168,10 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         order=order0, R=R0, items=R0, head=jnp.zeros((), i32), base=jnp.zeros((), i32),
         copies=jnp.ones((), i32),
         closed=jnp.concatenate([closed0, jnp.ones((1,), bool)]),
+        win=jnp.full((N + 1,), big, i32),
         out_q=jnp.concatenate([first, jnp.zeros((1, n), dtype)]),
-        out_m=jnp.full((N + 1,), jnp.inf, dtype),
-        out_it=jnp.zeros((N + 1,), i32), out_trial=jnp.full((N + 1,), -1, i32),
-        out_n=jnp.zeros((N + 1,), i32), steps=jnp.zeros((), i32))
+        out_m=jnp.full((N + 1,), jnp.inf, dtype), out_bt=jnp.full((N + 1,), big, i32),
+        trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32))
 
     def more_work(s):
         return (s["head"] < s["items"]) | ((s["base"] + s["copies"] < K) &
@@ -206,28 +214,37 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     def body(s):
         it0 = s["it"]
         s = dict(s, **_iterations(iterate, s))
-        tid = s["tid"]
+        tid, trial = s["tid"], s["trial"]
+        work = s["work"] + jnp.sum(jnp.where(tid >= 0, s["it"] - it0, 0), dtype=i32)
         g = jnp.where(tid >= 0, tid, N)
-        active = (tid >= 0) & ~s["closed"][g]
+        active = (tid >= 0) & (trial < s["win"][g])
         success = active & s["succ"]
         ended = active & s["ended"]
         q, bq, bm = s["q"], s["bq"], s["bm"]
-        # successes: the lowest trial of a target wins
-        gw = jnp.where(success, g, N)
-        win_trial = jnp.full((N + 1,), big, i32).at[gw].min(jnp.where(success, s["trial"], big))
-        winner = success & (win_trial[g] == s["trial"])
-        gwin = jnp.where(winner, g, N)
-        out_q = s["out_q"].at[gwin].set(q)
-        out_trial = s["out_trial"].at[gwin].set(s["trial"])
-        closed = s["closed"].at[gwin].set(True).at[N].set(True)
-        # failed trials: keep the best configuration visited
-        ge = jnp.where(ended, g, N)
-        out_m = s["out_m"].at[ge].min(jnp.where(ended, bm, jnp.inf))
-        keep = ended & (out_m[g] == bm) & ~closed[g]
+        # every trial that finished records its iteration count under its own number
+        fin = success | ended
+        trial_it = s["trial_it"].at[jnp.where(fin, g, N), jnp.clip(trial, 0, K - 1)].set(
+            s["it"])
+        # successes: the lowest successful trial of a target wins, whenever it finishes
+        win = s["win"].at[jnp.where(success, g, N)].min(jnp.where(success, trial, big))
+        winner = success & (win[g] == trial)
+        out_q = s["out_q"].at[jnp.where(winner, g, N)].set(q)
+        won = win < big
+        closed = s["closed"] | won
+        closed = closed.at[N].set(True)
+        # failed trials of a target not (yet) solved: the best configuration visited, ties
+        # by the lower trial number
+        lose = ended & ~won[g]
+        ge = jnp.where(lose, g, N)
+        out_m = s["out_m"].at[ge].min(jnp.where(lose, bm, jnp.inf))
+        cand = lose & (bm == out_m[g])
+        out_bt = jnp.where(out_m < s["out_m"], big, s["out_bt"])
+        out_bt = out_bt.at[jnp.where(cand, g, N)].min(jnp.where(cand, trial, big))
+        keep = cand & (out_bt[g] == trial)
         out_q = out_q.at[jnp.where(keep, g, N)].set(bq)
-        out_it = s["out_it"].at[jnp.where(tid >= 0, g, N)].add(s["it"] - it0)
-        # refill free lanes from the work list (a new round when it is used up)
-        free = ~active | success | ended
+        # lanes free: idle, finished, or running a trial above its target's winner (which
+        # can no longer win); trials below a winner run on, one of them may win instead
+        free = ~active | fin | (trial >= win[g])
         running = jnp.zeros((N + 1,), bool).at[jnp.where(free, N, g)].set(True)[:N]
         # a new round lists every unsolved target once, or several times (consecutive trial
         # numbers) when there are more free lanes than targets left
@@ -249,29 +266,40 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         Rs = jnp.maximum(R, 1)
         new = order[jnp.clip(pos % Rs, 0, N - 1)]
         head = head + jnp.sum(take).astype(i32)
+        take = take & ~closed[new]      # a target solved since its round was listed
         tid = jnp.where(free, jnp.where(take, new, -1), tid)
-        trial = jnp.where(take, base + pos // Rs, s["trial"]).astype(i32)
+        trial = jnp.where(take, base + pos // Rs, trial).astype(i32)
         gt = jnp.where(tid >= 0, tid, 0)
-        out_n = s["out_n"].at[jnp.where(take, tid, N)].add(1)
         q_new = trial_starts(gt, trial)
         t2 = take[:, None]
+        # a new trial starts from a clean lane (the damping and the stall count restart on
+        # its first iteration): nothing of the previous trial is carried
         return dict(s, tid=tid, trial=trial, it=jnp.where(take, 0, s["it"]),
-                    qc=jnp.where(t2, q_new, s["qc"]),
+                    qc=jnp.where(t2, q_new, s["qc"]), q=jnp.where(t2, q_new, q),
+                    e=jnp.where(t2, 0.0, s["e"]), J=jnp.where(take[:, None, None], 0.0, s["J"]),
+                    m=jnp.where(take, jnp.inf, s["m"]),
                     Rt=jnp.where(take[:, None, None], Ts[gt, :3, :3], s["Rt"]),
                     pt=jnp.where(t2, Ts[gt, :3, 3], s["pt"]), bq=jnp.where(t2, q_new, bq),
                     bm=jnp.where(take, jnp.inf, bm), live=take | (s["live"] & ~free),
                     succ=s["succ"] & ~free, ended=s["ended"] & ~free,
                     order=order, R=R, items=items, head=head, base=base, copies=copies,
-                    closed=closed, out_q=out_q,
-                    out_m=out_m, out_it=out_it, out_trial=out_trial, out_n=out_n,
-                    steps=s["steps"] + 1)
+                    closed=closed, win=win, out_q=out_q, out_m=out_m, out_bt=out_bt,
+                    trial_it=trial_it, steps=s["steps"] + 1, work=work)
 
     s = jax.lax.while_loop(cond, body, s0)
     q = s["out_q"][:N]
-    res = _finalize(chain, cfg, Ts, valid, q, s["out_it"][:N], s["out_trial"][:N],
-                    s["out_n"][:N], lo, hi)
+    win = s["win"][:N]
+    won = win < big
+    # the answer's bookkeeping counts the trials up to the winner (all K without one): what
+    # a sequential run of the target's trials would spend, whatever ran beside it
+    counted = jnp.where(won, win + 1, K)
+    ks = jnp.arange(K, dtype=i32)
+    iters = jnp.sum(jnp.where(ks[None, :] < counted[:, None], s["trial_it"][:N], 0), axis=1,
+                    dtype=i32)
+    res = _finalize(chain, cfg, Ts, valid, q, iters, jnp.where(won, win, -1),
+                    jnp.where(valid, counted, 0), lo, hi)
     if stats:
-        return res, dict(steps=s["steps"], lane_iters=jnp.sum(s["out_it"][:N]))
+        return res, dict(steps=s["steps"], lane_iters=s["work"])
     return res
 
 
@@ -315,6 +343,8 @@ def _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain, c
         qn = trial_starts(jnp.zeros((1,), i32), nt[None])[0]
         c = dict(c, trial=jnp.where(again, nt, c["trial"]).astype(i32),
                  it=jnp.where(again, 0, c["it"]), qc=jnp.where(again, qn[None], c["qc"]),
+                 q=jnp.where(again, qn[None], c["q"]), e=jnp.where(again, 0.0, c["e"]),
+                 J=jnp.where(again, 0.0, c["J"]), m=jnp.where(again, jnp.inf, c["m"]),
                  bq=jnp.where(again, qn[None], c["bq"]),
                  bm=jnp.where(again, jnp.inf, c["bm"]), live=c["live"] | again,
                  ended=c["ended"] & ~again)

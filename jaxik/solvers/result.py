@@ -45,13 +45,16 @@ class IKResult(NamedTuple):
     ``success``: the success criterion holds on what the task constrains and, where the config
     requires it, every limited joint is in range; ``reached``: the pose criterion alone;
     ``in_range``: every limited joint within its limits; ``iterations``: update steps spent on
-    the target over all its trials (int32); ``pos_err`` (m) / ``rot_err`` (rad): the true
-    position distance and rotation angle between the reached and the target pose (finite;
-    0 for invalid targets, whose ``status`` says so); ``residual_norm``: ``|e|`` of the metric;
-    ``status``: a :class:`Status` code; ``trial``: the winning trial of the multi-start
-    strategy (-1 where no trial succeeded; 0 for a solved single start; for ``stepwise`` the
-    number of waypoint poses used); ``n_trials``: trials started for the target; ``stage``:
-    the cascade stage that solved the target (-1 where none did; 0 without a cascade).
+    the target's trials (int32; the default restart pool counts the trials up to the winning
+    one, what running them one after the other costs, whatever ran beside them);
+    ``pos_err`` (m) / ``rot_err`` (rad): the true position distance and rotation angle
+    between the reached and the target pose (finite; 0 for invalid targets, whose ``status``
+    says so); ``residual_norm``: ``|e|`` of the metric; ``status``: a :class:`Status` code;
+    ``trial``: the winning trial of the multi-start strategy (-1 where no trial succeeded; 0
+    for a solved single start; for ``stepwise`` the number of waypoint poses used);
+    ``n_trials``: trials started for the target (the restart pool: the trials up to the
+    winning one, all of them where none won); ``stage``: the cascade stage that solved the
+    target (-1 where none did; 0 without a cascade).
     """
 
     q: Any
