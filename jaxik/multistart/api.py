@@ -16,7 +16,7 @@ import numpy as np
 from ..chain import Chain
 from ..solvers import lm
 from ..solvers.config import SolverConfig
-from ..solvers.inputs import check_int, is_concrete, prepare
+from ..solvers.inputs import check_int, is_concrete, prepare, run_dtype
 from ..solvers.result import IKResult
 from .engine import run_plan
 from .entry import differentiable, on_device, pool_call, shape_result
@@ -49,18 +49,14 @@ def _scalar_arg(v, name, minimum, allow_none=False):
 
 
 def _is_float32(T_target) -> bool:
-    dt = getattr(T_target, "dtype", None)
-    if dt is None:
-        try:
-            dt = np.asarray(T_target).dtype
-        except (TypeError, ValueError):
-            return False
-    return np.dtype(dt) == np.float32
+    """Whether the solve of ``T_target`` runs in float32: the dtype jax computes it in (a
+    float64 numpy array is float32 there when x64 is off), not the dtype it was given in."""
+    return run_dtype(T_target) == np.float32
 
 
 def _default_config(T_target, config, overrides):
     """``config=None`` is :data:`jaxik.DEFAULT_CONFIG` (at :data:`FLOAT32_TOLERANCES
-    <jaxik.solvers.lm.FLOAT32_TOLERANCES>` for float32 targets)."""
+    <jaxik.solvers.lm.FLOAT32_TOLERANCES>` where the solve runs in float32)."""
     if config is not None:
         return config, overrides
     if _is_float32(T_target) and not ({"pos_tol", "rot_tol"} & set(overrides)):

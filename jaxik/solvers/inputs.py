@@ -22,7 +22,7 @@ from .config import SolverConfig, make_config
 from .residual import metric_size
 
 __all__ = ["ORTHONORMAL_TOL", "check_targets", "sanitize_targets", "orthonormalize",
-           "default_q0", "prepare", "is_concrete", "check_int"]
+           "default_q0", "prepare", "is_concrete", "check_int", "run_dtype"]
 
 #: largest |R^T R - I| (and |last row - (0, 0, 0, 1)|) accepted in a target; rotations within
 #: it are replaced by the nearest rotation matrix
@@ -148,6 +148,22 @@ def _real_array(x, name):
     return a.astype(jax.dtypes.canonicalize_dtype(a.dtype), copy=False)
 
 
+def run_dtype(x) -> np.dtype:
+    """The floating dtype jax computes with ``x`` in, as :func:`check_targets` converts it:
+    integers and booleans become jax's default float, and float64 becomes float32 when x64
+    is off (``np.float64`` targets then solve in float32, at float32's tolerances). Anything
+    without a dtype counts as jax's default float."""
+    dt = getattr(x, "dtype", None)
+    if dt is None:
+        try:
+            dt = np.asarray(x).dtype
+        except (TypeError, ValueError):
+            dt = None
+    if dt is None or not np.issubdtype(np.dtype(dt), np.floating):
+        return np.dtype(jnp.result_type(float))
+    return np.dtype(jax.dtypes.canonicalize_dtype(dt))
+
+
 def check_targets(T_target, name: str = "T_target"):
     """Validate target poses: shape (..., 4, 4) and a floating dtype; when the values are
     concrete also finite with an orthonormal right-handed rotation (within
@@ -215,6 +231,11 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
     Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``."""
     if not isinstance(chain, Chain):
         raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
+    if isinstance(overrides.get("ee"), str):  # an end-effector name, looked up as fk does
+        try:
+            overrides = dict(overrides, ee=chain.ee_index(overrides["ee"]))
+        except ValueError as exc:
+            raise ValueError(f"ee: {exc}") from None
     cfg = make_config(config, **overrides)
     if not isinstance(cfg, SolverConfig):  # pragma: no cover - make_config guarantees it
         raise TypeError("config")

@@ -71,6 +71,12 @@ class IKResult(NamedTuple):
     stage: Any
 
     @property
+    def dtype(self):
+        """The floating dtype the solve ran in (and judged its tolerances in): the targets'
+        dtype as jax computes it, so float32 for float64 inputs when jax runs without x64."""
+        return np.dtype(self.q.dtype)
+
+    @property
     def success_rate(self) -> float:
         """Fraction of targets solved (0.0 for an empty batch)."""
         s = np.asarray(self.success)
