@@ -5,6 +5,8 @@ stream's chunks; an interrupted run (a real SIGINT in this process, a SIGKILL of
 resumed must give exactly the same file, every target once.
 """
 
+import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -19,6 +21,7 @@ import pytest
 import jaxik
 from jaxik.cli import main
 from jaxik.stream import merge_results, open_targets, part_paths, quat_to_matrix, solve_stream
+from jaxik.stream.manifest import describe, differences
 from reference import dh_fk
 
 N, CHUNK = 256, 64
@@ -188,11 +191,23 @@ def test_resume_refuses_other_settings_and_restart_discards(data):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, progress=cut)
+        solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, progress=cut, workers=1)
     assert len(part_paths(out)) == 1
-    with pytest.raises(ValueError, match="other settings .*chunk_size"):
-        solve_stream(chain, d / "t.npz", out, chunk_size=2 * CHUNK, resume=True)
-    with pytest.raises(ValueError, match="other settings .*solve"):
+    with pytest.raises(ValueError, match=r"other settings \(chunk_size differ\)"):
+        solve_stream(chain, d / "t.npz", out, chunk_size=2 * CHUNK, resume=True, workers=1)
+    with pytest.raises(ValueError, match=r"other settings \(solve\.seed differ\)"):
+        solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, resume=True, seed=3, workers=1)
+    assert len(part_paths(out)) == 1                # a refused resume removes nothing
+    # the worker count decides the schedule, not the answer: resuming with another one goes on
+    s = solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, resume=True, workers=2,
+                     progress=False)
+    assert s["skipped"] == 1 and s["new"] == N - CHUNK
+    _check_complete(pd.read_parquet(out), data["ref"])
+    # a finished file: the same settings (any worker count) keep it, others are refused
+    before = os.stat(out).st_mtime_ns
+    s = solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, resume=True, progress=False)
+    assert s["skipped"] == N // CHUNK and s["new"] == 0 and os.stat(out).st_mtime_ns == before
+    with pytest.raises(ValueError, match=r"finished run with other settings \(solve\.seed "):
         solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, resume=True, seed=3)
     # shares: two halves merged are the whole run
     a = solve_stream(chain, d / "t.npz", d / "h0.parquet", chunk_size=CHUNK, share=(0, 128),
@@ -204,6 +219,103 @@ def test_resume_refuses_other_settings_and_restart_discards(data):
     _check_complete(pd.read_parquet(d / "m.parquet"), data["ref"])
     with pytest.raises(ValueError, match="missing or duplicated"):
         merge_results([d / "h0.parquet", d / "h0.parquet"], d / "bad.parquet")
+
+
+def _stop_at_start(info):
+    """A progress callback that interrupts a run before its first chunk is solved (the
+    manifest is written by then)."""
+    if info["chunks_done"] == 0:
+        raise KeyboardInterrupt
+
+
+def test_manifest_describes_arguments_by_content():
+    """Arrays are recorded by content (numpy's repr elides all but a few entries of a large
+    array), configs and chains field by field."""
+    q = np.linspace(-1.0, 1.0, 5000 * 6).reshape(5000, 6)
+    q1 = q.copy()
+    q1[2500, 3] = np.nextafter(q1[2500, 3], 2.0)
+    assert repr(q) == repr(q1)
+    assert describe(q) != describe(q1)
+    assert describe(np.asfortranarray(q)) == describe(q) == json.loads(json.dumps(describe(q)))
+    assert describe(q.astype(np.float32)) != describe(q)
+    assert describe(q.reshape(6, 5000)) != describe(q)
+    assert differences({"solve": {"q0": describe(q), "seed": 1}},
+                       {"solve": {"q0": describe(q1), "seed": 1}}) == ["solve.q0"]
+    cfg = jaxik.DEFAULT_CONFIG
+    assert differences(describe(cfg), describe(dataclasses.replace(cfg, max_iters=26))) == \
+        ["max_iters"]
+    chain = jaxik.load_robot("puma")
+    moved = dataclasses.replace(chain, base=np.asarray(chain.base) + np.eye(4, k=3) * 1e-9)
+    assert differences(describe(chain), describe(moved)) == ["base"]
+    assert describe(chain) == describe(jaxik.load_robot("puma"))
+
+
+def test_resume_refuses_changed_arrays_configs_and_chains(data):
+    """Stopped before its first chunk, a run has written its manifest; resuming with one
+    entry of a 4,200-entry argument changed, a config field changed or the chain changed is
+    refused with the differing field named, and the same arguments (an array in another
+    memory layout, another worker count) are accepted."""
+    d, chain = data["dir"], data["chain"]
+    out = str(d / "args.parquet")
+    big = np.tile(np.asarray(chain.random_q(1, seed=1)), (700, 1))      # 4,200 entries
+    cfg = jaxik.DEFAULT_CONFIG
+    kw = dict(chunk_size=CHUNK, config=cfg, workers=1)
+    with pytest.raises(KeyboardInterrupt):
+        solve_stream(chain, d / "t.npz", out, q0=big, progress=_stop_at_start, **kw)
+    assert part_paths(out) == [] and os.path.exists(os.path.join(out + ".parts",
+                                                                 "manifest.json"))
+    changed = big.copy()
+    changed[699, 5] += 1e-9
+    with pytest.raises(ValueError, match=r"other settings \(solve\.q0 differ\)"):
+        solve_stream(chain, d / "t.npz", out, resume=True, q0=changed, **kw)
+    with pytest.raises(ValueError, match=r"other settings \(solve\.config\.pos_tol differ"):
+        solve_stream(chain, d / "t.npz", out, resume=True, q0=big,
+                     **dict(kw, config=dataclasses.replace(cfg, pos_tol=2e-6)))
+    limits = dataclasses.replace(chain, upper=np.asarray(chain.upper) - 1e-3)
+    with pytest.raises(ValueError, match=r"other settings \(chain\.upper differ\)"):
+        solve_stream(limits, d / "t.npz", out, resume=True, q0=big, **kw)
+    with pytest.raises(ValueError, match=r"other settings \(dtype differ\)"):
+        solve_stream(chain, d / "t.npz", out, resume=True, q0=big, dtype=np.float32, **kw)
+    # accepted: the run goes on (and is stopped again before solving)
+    with pytest.raises(KeyboardInterrupt):
+        solve_stream(chain, d / "t.npz", out, resume=True, q0=np.asfortranarray(big),
+                     progress=_stop_at_start, **dict(kw, workers=3))
+
+
+def test_unreadable_manifest_is_an_error_and_restart_discards(data):
+    d, chain = data["dir"], data["chain"]
+    out = str(d / "damaged.parquet")
+    mpath = os.path.join(out + ".parts", "manifest.json")
+
+    def cut(info):
+        if info["chunks_done"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, progress=cut)
+    assert len(part_paths(out)) == 1
+    for text in ('{"chunk_size": 6', "[1, 2]"):
+        with open(mpath, "w") as f:
+            f.write(text)
+        with pytest.raises(ValueError, match=r"manifest\.json: the manifest of the previous "
+                                             r"run cannot be read .*delete the folder .*\.parts "
+                                             r"or run without resume"):
+            solve_stream(chain, d / "t.npz", out, chunk_size=CHUNK, resume=True)
+        assert len(part_paths(out)) == 1
+    # without resume the unfinished run is discarded and a new one starts
+    with pytest.raises(KeyboardInterrupt):
+        solve_stream(chain, d / "t.npz", out, chunk_size=2 * CHUNK, progress=_stop_at_start)
+    assert part_paths(out) == []
+    with open(mpath) as f:
+        assert json.load(f)["chunk_size"] == 2 * CHUNK
+    # a damaged result file is not taken for "no previous run" either
+    broken = d / "broken.parquet"
+    broken.write_bytes(b"PAR1 not a parquet file")
+    with pytest.raises(ValueError, match=r"broken\.parquet: the manifest of the previous run "
+                                         r"cannot be read .*delete .*or run without resume"):
+        solve_stream(chain, d / "t.npz", broken, chunk_size=CHUNK, resume=True)
+    with pytest.raises(KeyboardInterrupt):          # without resume it is simply replaced
+        solve_stream(chain, d / "t.npz", broken, chunk_size=CHUNK, progress=_stop_at_start)
 
 
 def test_bad_paths_and_formats(data, tmp_path):

@@ -381,6 +381,30 @@ def test_check_tolerances():
     jax.jit(lambda a, b: S.check_tolerances(jnp.float32, a, b) or a)(1e-9, 1e-9)  # traced
 
 
+def test_success_module_gathers_the_concern_modules():
+    """``jaxik.metrics.success`` is the one namespace of the criterion: each of its names is
+    the object defined in the module of its concern, and a metric's frame count is checked
+    against the poses' when the mask is built."""
+    from jaxik.metrics import criteria, masks, rechecks, tolerances
+
+    homes = {}
+    for mod in (masks, criteria, rechecks, tolerances):
+        for name in mod.__all__:
+            assert name not in homes, (name, mod.__name__)
+            homes[name] = mod
+    for name in S.__all__:
+        obj = getattr(S, name)
+        assert obj is getattr(homes[name], name), name
+        if callable(obj):                       # defined there, not imported from elsewhere
+            assert obj.__module__ == homes[name].__name__, name
+    mf = M.MultiFrame((M.get("DiCaCo"), M.get("AxInPr(k)")))
+    assert masks.metric_frames(mf) == 2 and masks.metric_frames(None) == 1
+    np.testing.assert_array_equal(np.asarray(masks.mask_for(mf, 2).axes),
+                                  [[False] * 3, [False, False, True]])
+    with pytest.raises(ValueError, match="has 2 frames, the poses have 1"):
+        masks.mask_for(mf, 1)
+
+
 # ---------------------------------------------------------------------- solver claims
 PUMA = jaxik.load_robot("puma")
 PA10 = jaxik.load_robot("pa10")

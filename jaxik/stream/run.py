@@ -1,6 +1,7 @@
 """The chunked, resumable run of :mod:`jaxik.stream`: :func:`solve_stream` (chunks solved
 with :func:`jaxik.solve_batch`, each written atomically as a part file beside a manifest,
-joined at the end), :func:`part_paths` and :func:`merge_results` (per-process files joined)."""
+:mod:`jaxik.stream.manifest`, joined at the end), :func:`part_paths` and
+:func:`merge_results` (per-process files joined)."""
 
 from __future__ import annotations
 
@@ -12,14 +13,14 @@ import time
 
 import numpy as np
 
+from .manifest import (MANIFEST, build_manifest, differences, read_file_manifest,
+                       read_parts_manifest)
 from .readers import open_targets
 
-__all__ = ["solve_stream", "part_paths", "merge_results", "STREAM_CHUNK"]
+__all__ = ["solve_stream", "part_paths", "merge_results", "STREAM_CHUNK", "MANIFEST"]
 
-MANIFEST = "manifest.json"
 #: default targets per chunk of :func:`solve_stream` (the unit that is written and resumed)
 STREAM_CHUNK = 65536
-_VERSION = 1
 
 
 # ---------------------------------------------------------------------- parts and manifest
@@ -65,23 +66,6 @@ def _write_part(path: str, df) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
-
-
-def _describe_kwargs(kw: dict) -> dict:
-    """The solve arguments as JSON (arrays by value, other objects by repr), so a resumed run
-    can check it continues the same computation."""
-    out = {}
-    for k in sorted(kw):
-        v = kw[k]
-        if isinstance(v, (str, int, float, bool)) or v is None:
-            out[k] = v
-        else:
-            try:
-                a = np.asarray(v)
-                out[k] = a.tolist() if a.dtype.kind in "biuf" and a.size <= 4096 else repr(v)
-            except Exception:
-                out[k] = repr(v)
-    return out
 
 
 def merge_results(paths, out_path) -> int:
@@ -184,17 +168,6 @@ def _clear_parts(d: str) -> None:
                          f"in it?): {exc}") from None
 
 
-def _stored_manifest(out_path: str):
-    import pyarrow.parquet as pq
-
-    try:
-        meta = pq.ParquetFile(out_path).schema_arrow.metadata or {}
-    except Exception:
-        return None
-    raw = meta.get(b"jaxik")
-    return json.loads(raw) if raw else None
-
-
 def _count_solved(path: str) -> int:
     import pyarrow.parquet as pq
 
@@ -217,10 +190,17 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
 
     ``chunk_size``: targets per chunk, the unit that is written and resumed (the chunks are
     rows ``[k * chunk_size, (k + 1) * chunk_size)`` of the file). ``resume``: continue an
-    interrupted run (its ``<out>.parts`` folder), solving only the chunks not yet written; the
-    settings (targets file, its size and time stamp, ``chunk_size``, ``share``, the solve
-    arguments) must be the ones it started with. A finished ``out_path`` with the same settings
-    is left as it is. Without ``resume`` a previous unfinished run's parts are discarded.
+    interrupted run (its ``<out>.parts`` folder), solving only the chunks not yet written.
+    Everything that decides the answer must be what the run started with: the targets file
+    (path, size, time stamp), the rows (``share``), ``chunk_size``, ``dtype``, the chain (its
+    arrays and structure), every solve argument (arrays compared by content) and the jaxik
+    version (:mod:`jaxik.stream.manifest`); otherwise resuming is refused with a message that
+    names the fields that differ. ``workers`` and ``devices`` are passed on to
+    :func:`jaxik.solve_batch` but not compared: they decide how the work is scheduled, not a
+    target's answer, so a run may be resumed with another worker count. A finished
+    ``out_path`` with the same settings is left as it is (with other settings resuming is
+    refused). A manifest that cannot be read is an error naming the file. Without ``resume``
+    a previous unfinished run's parts are discarded and ``out_path`` is solved again.
     ``progress``: True prints a status line with the rate and the ETA on stderr; a callable
     receives ``dict(done, total, solved, chunks_done, chunks, elapsed, eta)`` after every chunk;
     False: silent. ``share``: ``(start, stop)``, solve only these rows (whole chunks, e.g.
@@ -230,8 +210,8 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
     ``workers``, its own ``chunk_size`` as ``piece_size``, overrides...).
 
     Returns a summary dict (``n`` targets, ``solved``, ``chunks``, ``skipped`` chunks found
-    finished, ``new`` targets solved by this call, ``seconds``, ``out``). Interrupted by KeyboardInterrupt, the finished chunks stay
-    written and the interrupt propagates.
+    finished, ``new`` targets solved by this call, ``seconds``, ``out``). Interrupted by
+    KeyboardInterrupt, the finished chunks stay written and the interrupt propagates.
     """
     from ..chain import Chain
     from ..multistart.api import solve_batch
@@ -275,38 +255,33 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
         if start == stop:
             raise ValueError(f"{reader.path}: no target poses" if N == 0 else
                              f"share {share!r}: no targets to solve")
-        st = os.stat(reader.path)
-        manifest = dict(version=_VERSION, targets=os.path.abspath(reader.path),
-                        targets_size=st.st_size, targets_mtime_ns=st.st_mtime_ns, n=N,
-                        start=start, stop=stop, chunk_size=chunk_size, dtype=dtype.name,
-                        robot=getattr(chain, "name", ""), dof=int(chain.dof),
-                        joints=list(chain.active_joint_names), piece_size=piece,
-                        solve=_describe_kwargs(solve_kwargs))
+        manifest = build_manifest(targets_path=reader.path, n=N, start=start, stop=stop,
+                                  chunk_size=chunk_size, piece_size=piece, dtype=dtype,
+                                  chain=chain, solve_kwargs=solve_kwargs)
         chunks = [(k, a, min(a + chunk_size, stop))
                   for k, a in ((a // chunk_size, a) for a in range(start, stop, chunk_size))]
         pdir = _parts_dir(out_path)
         t0 = time.perf_counter()
-        if resume and not os.path.isdir(pdir) and os.path.exists(out_path):
-            old = _stored_manifest(out_path)
-            if old == manifest:
+        if resume and not os.path.isdir(pdir):
+            old = read_file_manifest(out_path)     # None: no finished run to keep
+            if old is not None:
+                diff = differences(old, manifest)
+                if diff:
+                    raise ValueError(f"resume: {out_path} is a finished run with other "
+                                     f"settings ({', '.join(diff)} differ); run without "
+                                     f"resume to solve it again")
                 solved = int(_count_solved(out_path))
                 return dict(n=stop - start, solved=solved, chunks=len(chunks),
                             skipped=len(chunks), new=0, seconds=0.0, out=out_path)
         if os.path.isdir(pdir):
-            mpath = os.path.join(pdir, MANIFEST)
-            old = None
-            if os.path.exists(mpath):
-                with open(mpath, encoding="utf-8") as f:
-                    try:
-                        old = json.load(f)
-                    except ValueError:
-                        old = None
-            if resume and old is not None and old != manifest:
-                diff = sorted(k for k in set(old) | set(manifest) if old.get(k) != manifest.get(k))
-                raise ValueError(f"resume: {pdir} belongs to a run with other settings "
-                                 f"({', '.join(diff)} differ); run without resume to start "
-                                 f"over")
-            if not resume or old is None:
+            old = read_parts_manifest(pdir) if resume else None
+            if old is not None:
+                diff = differences(old, manifest)
+                if diff:
+                    raise ValueError(f"resume: {pdir} belongs to a run with other settings "
+                                     f"({', '.join(diff)} differ); run without resume to "
+                                     f"start over")
+            else:                                  # no run to continue: start over
                 _clear_parts(pdir)
         os.makedirs(pdir, exist_ok=True)
         for f in os.listdir(pdir):  # temporary files of a killed run
