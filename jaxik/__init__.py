@@ -4,7 +4,8 @@ from . import analytic, control, distributed, kdtree, metrics, multistart, rotat
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
-                         solve, solve_batch)
+                         solve_batch)
+from .dispatch import solve
 from .solvers.lm import DEFAULT_CONFIG
 from .solvers import IKResult, SolverConfig, Status
 from .solvers.implicit import solution_jacobian

@@ -233,8 +233,29 @@ def test_q0_starts_trial_zero_and_thesis_config_stays_single_start(puma):
     assert np.all(np.asarray(thesis.n_trials) == 1)
     with pytest.raises(ValueError, match="seeds"):
         jaxik.solve(puma, T, config="THESIS", seeds="restart:4")
-    with pytest.raises(ValueError, match="cascade"):
-        jaxik.solve(puma, T, seeds="restart:4,parallel:2")
+
+
+def test_restart_is_a_stage_of_a_cascade(puma):
+    """``"restart:K,..."``: the restart pool is the cascade's first stage (the same answer as
+    the pool alone where it solves), and the next stage takes only the targets it left;
+    jaxik.solve (traced runner) and solve_batch (host runner) agree."""
+    T = _targets(puma, 24, 131)
+    T[::8, :3, 3] += 3.0                       # unreachable: left to the second stage
+    alone = jaxik.solve_batch(puma, T, seeds="restart:2")
+    for run in (jaxik.solve, jaxik.solve_batch):
+        res = run(puma, T, seeds="restart:2,parallel:2")
+        st, ok = np.asarray(res.stage), np.asarray(res.success)
+        first = np.asarray(alone.success)
+        np.testing.assert_array_equal(st[first], 0)
+        np.testing.assert_allclose(np.asarray(res.q)[first], np.asarray(alone.q)[first],
+                                   atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(res.iterations)[first],
+                                      np.asarray(alone.iterations)[first])
+        assert not ok[::8].any() and np.all(st[::8] == -1)
+        # the unsolved targets ran both stages: the pool's 2 trials and then 2 more
+        np.testing.assert_array_equal(np.asarray(res.n_trials)[::8], 4)
+        assert np.all(np.asarray(res.iterations)[::8] >
+                      np.asarray(alone.iterations)[::8])
 
 
 def test_float32_default_uses_the_float32_tolerances(puma):

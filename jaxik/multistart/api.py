@@ -6,8 +6,8 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -23,11 +23,12 @@ from .entry import differentiable, on_device, pool_call, shape_result
 from .restarts import cached_bank
 from .host import HostRunner, empty_result
 from .plan import DEFAULT_SEEDS, Plan, parse_plan
+from .schedule import ENGINE_CHUNK, MIN_PIECE, POOL_CHUNK, even_split, pieces, run_pieces
 from .starts import as_index
 from .traced import TracedRunner
 
-__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split", "TRACE_COUNT", "MIN_PIECE",
-           "POOL_CHUNK", "ENGINE_CHUNK"]
+__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split", "TRACE_COUNT",
+           "MIN_PIECE", "POOL_CHUNK", "ENGINE_CHUNK"]
 
 #: incremented each time :func:`solve`'s core is traced (tests assert no recompiles)
 TRACE_COUNT = {"solve": 0}
@@ -65,8 +66,23 @@ def _default_config(T_target, config, overrides):
     return lm.DEFAULT_CONFIG, overrides
 
 
+class _Call(NamedTuple):
+    """An entry point's checked arguments."""
+    plan: Plan
+    T: object
+    q: object            # starts (N, dof); None for the restart pool without a given q0
+    cfg: SolverConfig
+    lead: tuple
+    index: object        # the kdtree stages' seed index
+    rbank: object        # the restart stages' seed bank (None: q0 given, or built in-trace)
+    seed: object
+    ri: object
+    ipt: object
+    q_given: bool        # the caller gave q0 (a restart stage then starts trial 0 there)
+
+
 def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-            overrides):
+            overrides) -> _Call:
     config, overrides = _default_config(T_target, config, overrides)
     plan = parse_plan(seeds)
     if q0 is not None and all(s.kind == "kdtree" for s in plan.stages):
@@ -75,22 +91,23 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
     T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides)
     if seeds is None and lm.unsupported(cfg) is None:
         plan = parse_plan(DEFAULT_SEEDS)
-    if plan.is_restart:
+    given = q0 is not None
+    if plan.uses_restart:
         why = lm.unsupported(cfg)
         if why is not None:
             raise ValueError(f"seeds={str(plan)!r}: the restart strategy runs jaxik's default "
                              f"solver only (jaxik.DEFAULT_CONFIG); this config differs: {why}")
-        if bank is not None:
+        if bank is not None and not plan.uses_kdtree:
             raise ValueError("bank is only used by the kdtree strategy; the restart strategy "
                              "draws its own seed bank")
-        seed = _scalar_arg(seed, "seed", 0)
-        _scalar_arg(round_iters, "round_iters", 1)
+    seed = _scalar_arg(seed, "seed", 0)
+    ri = _scalar_arg(round_iters, "round_iters", 1)
+    if plan.is_restart:
         if iters_per_trial is not None:
             raise ValueError("iters_per_trial: the restart strategy's trials run up to "
                              "config.max_iters iterations each; pass max_iters= instead")
-        return plan, T, (q if q0 is not None else None), cfg, lead, None, seed, None, None
-    seed = _scalar_arg(seed, "seed", 0)
-    ri = _scalar_arg(round_iters, "round_iters", 1)
+        return _Call(plan, T, q if given else None, cfg, lead, None, None, seed, None, None,
+                     given)
     ipt = _scalar_arg(iters_per_trial, "iters_per_trial", 1, allow_none=True)
     if plan.uses_kdtree:
         index = as_index(chain, bank, cfg.ee)
@@ -98,20 +115,17 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
         if bank is not None:
             raise ValueError(f"bank is only used by the kdtree strategy, got seeds={seeds!r}")
         index = None
-    return plan, T, q, cfg, lead, index, seed, ri, ipt
+    rbank = cached_bank(chain, seed, T.dtype, cfg.ee) if plan.uses_restart and not given \
+        else None
+    return _Call(plan, T, q, cfg, lead, index, rbank, seed, ri, ipt, given)
 
 
-#: handlers for targets on several devices, installed by :mod:`jaxik.distributed` (a layer
-#: above this one, imported by ``import jaxik``): ``is_sharded``, ``solve_sharded`` and
-#: ``solve_batch_on_devices``
-DEVICE_HANDLERS: dict = {}
-
-
-@partial(jax.jit, static_argnames=("plan",))
-def _solve_core(chain, cfg, T, q0, index, seed, ri, ipt, *, plan: Plan):
+@partial(jax.jit, static_argnames=("plan", "restart_q0"))
+def _solve_core(chain, cfg, T, q0, index, rbank, seed, ri, ipt, *, plan: Plan,
+                restart_q0: bool):
     TRACE_COUNT["solve"] += 1
-    return run_plan(TracedRunner(chain, ri), chain, cfg, T, q0, plan, index=index, seed=seed,
-                    iters_per_trial=ipt)
+    return run_plan(TracedRunner(chain, ri, rbank), chain, cfg, T, q0, plan, index=index,
+                    seed=seed, iters_per_trial=ipt, restart_q0=restart_q0)
 
 
 def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None, *,
@@ -155,56 +169,24 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     NaN; ``q0``, ``seed`` and the config get none. Forward mode (``jax.jvp``) is not defined:
     use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
-    if isinstance(T_target, jax.Array) and not isinstance(T_target, jax.core.Tracer) and \
-            len(T_target.sharding.device_set) > 1 and DEVICE_HANDLERS["is_sharded"](T_target):
-        return DEVICE_HANDLERS["solve_sharded"](
-            chain, T_target, q0, config, seeds=seeds, bank=bank, seed=seed,
-            round_iters=round_iters, iters_per_trial=iters_per_trial, **overrides)
-    plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
-        chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)
+    c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
+                overrides)
+    T, lead = c.T, c.lead
     if T.shape[0] == 0:
         return shape_result(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
-    if plan.is_restart:
-        return pool_call(chain, cfg, T, q, seed, plan, tuple(lead))
-    args = (cfg, q, index, jnp.asarray(seed, jnp.int32), jnp.asarray(ri, jnp.int32),
-            jnp.asarray(ipt, jnp.int32))
+    if c.plan.is_restart:
+        return pool_call(chain, c.cfg, T, c.q, c.seed, c.plan.stages[0].k, tuple(lead))
+    args = (c.cfg, c.q, c.index, c.rbank, jnp.asarray(c.seed, jnp.int32),
+            jnp.asarray(c.ri, jnp.int32), jnp.asarray(c.ipt, jnp.int32))
+    plan, rq0 = c.plan, c.q_given
     if is_concrete(chain, T, args):
-        return shape_result(_solve_core(chain, args[0], T, *args[1:], plan=plan), lead)
+        return shape_result(_solve_core(chain, args[0], T, *args[1:], plan=plan,
+                                        restart_q0=rq0), lead)
 
     def forward(ch, TT, aux):
-        return _solve_core(ch, aux[0], TT, *aux[1:], plan=plan)
-    return shape_result(differentiable(forward, chain, T, args, cfg), lead)
-
-
-#: the default solver splits a batch across workers only into pieces of at least this size
-MIN_PIECE = 256
-#: default ``chunk_size`` of :func:`solve_batch`: the default solver's pieces (measured best of
-#: 2048 / 4096 / 8192 on PA10) and the generic engine's chunks
-POOL_CHUNK = 8192
-ENGINE_CHUNK = 4096
-
-
-def pieces(n: int, chunk_size: int, workers: int, min_piece: int = MIN_PIECE) -> list:
-    """``(start, stop)`` of the pieces a batch of ``n`` targets is solved in: at most
-    ``chunk_size`` each, at least one per worker when each keeps ``min_piece`` targets, a
-    multiple of ``workers`` pieces when there are more, and sizes as even as possible."""
-    k = max(-(-n // chunk_size), min(workers, max(1, n // min_piece)))
-    if k > workers:  # a whole number of rounds of the workers (never above chunk_size)
-        k = min(-(-k // workers) * workers, n)
-    return even_split(n, k)
-
-
-def even_split(n: int, k: int) -> list:
-    """``k`` contiguous ``(start, stop)`` ranges covering ``range(n)``, sizes differing by at
-    most one (the first ``n % k`` one longer)."""
-    base, extra = divmod(n, k)
-    out, a = [], 0
-    for i in range(k):
-        b = a + base + (1 if i < extra else 0)
-        out.append((a, b))
-        a = b
-    return out
+        return _solve_core(ch, aux[0], TT, *aux[1:], plan=plan, restart_q0=rq0)
+    return shape_result(differentiable(forward, chain, T, args, c.cfg), lead)
 
 
 def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | None = None,
@@ -237,26 +219,18 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
 
     ``devices``: a sequence of ``jax.Device`` (e.g. ``jax.devices()``; on a CPU host the
     ``--xla_force_host_platform_device_count`` XLA flag makes several): the pieces run on them
-    at once, one thread per device (:func:`jaxik.distributed.solve_batch_on_devices`), with the
-    answer of ``workers=len(devices)`` on one device.
+    at once, one thread per device instead of ``workers`` threads, with the same answer.
     """
-    if devices is not None:
-        return DEVICE_HANDLERS["solve_batch_on_devices"](
-            chain, T_target, q0, config, devices=devices, seeds=seeds, bank=bank, seed=seed,
-            round_iters=round_iters, iters_per_trial=iters_per_trial, chunk_size=chunk_size,
-            progress=progress, workers=workers, **overrides)
     if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(
             chunk_size, (int, np.integer)) or int(chunk_size) < 1):
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    if workers is None:
-        workers = os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    slots = _slots(workers, devices)
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
-    plan, T, q, cfg, lead, index, seed, ri, ipt = _common(
-        chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial, overrides)
-    if not is_concrete(T, q, cfg, seed, ri, ipt):
+    c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
+                overrides)
+    plan, T, q, cfg, lead, seed = c.plan, c.T, c.q, c.cfg, c.lead, c.seed
+    if not is_concrete(T, q, cfg, seed, c.ri, c.ipt):
         raise ValueError("solve_batch schedules work on the host and cannot run under jit; "
                          "use jaxik.solve inside jitted code")
     N = T.shape[0]
@@ -264,9 +238,9 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
         return shape_result(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     t0 = time.perf_counter()
-    state = {"done": 0, "solved": 0, "last": t0}
+    state = {"done": 0, "solved": 0, "last": t0, "running": 0}
 
-    def report(running=0, force=False):
+    def report(running=None, force=False):
         if not progress:
             return
         now = time.perf_counter()
@@ -274,51 +248,72 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
             return
         state["last"] = now
         info = dict(done=state["done"], total=N, solved=state["solved"], elapsed=now - t0,
-                    running=running)
+                    running=state["running"] if running is None else running)
         if callable(progress) and progress is not True:
             progress(info)
         else:
             rate = info["done"] / max(info["elapsed"], 1e-9)
             print(f"\rsolve_batch: {info['done']}/{N} done, {info['solved']} solved, "
-                  f"{rate:,.0f} targets/s, {running} lanes running   ", end="", file=sys.stderr)
+                  f"{rate:,.0f} targets/s, {info['running']} lanes running   ", end="",
+                  file=sys.stderr)
 
-    parts = []
+    def finished(r, a, b):
+        state["done"] += b - a
+        state["solved"] += int(np.sum(r.success))
+        report(force=True)
+
     step = int(chunk_size or (POOL_CHUNK if plan.is_restart else ENGINE_CHUNK))
     if plan.is_restart:
         if q is None:  # built once here, not by the worker threads at the same time
             cached_bank(chain, seed, T.dtype, cfg.ee)
         on_device(chain)
+        k = plan.stages[0].k
 
-        def piece(ab):
-            a, b = ab
-            r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, plan)
+        def piece(a, b):
+            r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, k)
             return jax.tree_util.tree_map(np.asarray, r)   # waits for the result
 
-        bounds = pieces(N, step, int(workers))
-        report(running=min(N, step * int(workers)), force=True)
-        with ThreadPoolExecutor(max_workers=min(int(workers), len(bounds))) as pool:
-            futures = [pool.submit(piece, ab) for ab in bounds]
-            for (a, b), fut in zip(bounds, futures):
-                parts.append(fut.result())
-                state["done"] += b - a
-                state["solved"] += int(np.sum(parts[-1].success))
-                report(force=True)
+        bounds = pieces(N, step, len(slots))
+        state["running"] = min(N, step * len(slots))
     else:
-        runner = HostRunner(chain, ri, on_round=lambda d: report(d["running"]))
-        for a in range(0, N, step):
-            b = min(a + step, N)
-            r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=index, seed=seed,
-                         iters_per_trial=ipt)
-            parts.append(jax.tree_util.tree_map(np.asarray, r))
-            state["done"] = b
-            state["solved"] += int(np.sum(parts[-1].success))
-            report(force=True)
+        def piece(a, b):
+            runner = HostRunner(chain, c.ri, on_round=lambda d: report(d["running"]))
+            r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=c.index, seed=seed,
+                         iters_per_trial=c.ipt, restart_q0=c.q_given)
+            return jax.tree_util.tree_map(np.asarray, r)
+
+        bounds = [(a, min(a + step, N)) for a in range(0, N, step)]
+        if devices is None:   # the generic engine runs its chunks one after the other
+            slots = slots[:1]
+    report(force=True)
+    parts = run_pieces(bounds, piece, slots, finished)
     if progress is True:
         print(file=sys.stderr)
     # device_put, not jnp.asarray: in this jax, jnp.asarray of a host array compiles a small
     # copy program per new shape and dtype (four for one result, ~60 ms on a first call)
     out = jax.tree_util.tree_map(lambda *a: jax.device_put(np.concatenate(a)), *parts)
     return shape_result(out, lead)
+
+
+def _slots(workers, devices) -> list:
+    """The threads of a :func:`solve_batch` call: one per device, or ``workers`` (default one
+    per CPU core) on the default device."""
+    if devices is not None:
+        devices = list(devices)
+        if not devices or not all(isinstance(d, jax.Device) for d in devices):
+            raise ValueError(f"devices must be a non-empty sequence of jax devices (e.g. "
+                             f"jax.devices()), got {devices!r}")
+        if len(set(devices)) != len(devices):
+            raise ValueError("devices: each device may appear only once")
+        if workers is not None:
+            raise ValueError("workers: with devices, solve_batch runs one thread per device; "
+                             "pass devices only")
+        return devices
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    return [None] * int(workers)
 
 
 def multistart_solve(chain: Chain, T_target, strategy: str = "kdtree:10", q0=None,

@@ -11,6 +11,9 @@ scheduling:
   with ``stop_groups``, every lane of a target stops after the round in which one of its
   trials succeeded. Lanes of inactive targets are not part of the answer.
 * ``runner.kdtree_starts(index, T, k, active)`` -> ``(N, k, dof)`` bank starts.
+* ``runner.restart(cfg, T, q0, active, k, seed)`` -> an :class:`IKResult` (N, ...): the
+  restart pool (:mod:`jaxik.multistart.pool`) on the active targets, ``K`` trials each (trial
+  0 from ``q0``, or from the seed bank where ``q0`` is None).
 
 :class:`~jaxik.multistart.traced.TracedRunner` keeps every shape fixed (usable under ``jit``);
 :class:`~jaxik.multistart.host.HostRunner` schedules only the active lanes and compacts
@@ -66,9 +69,10 @@ def _with_iters(cfg: SolverConfig, n) -> SolverConfig:
 
 
 class _Run:
-    def __init__(self, runner, chain, cfg, index, seed, ipt):
+    def __init__(self, runner, chain, cfg, index, seed, ipt, restart_q0):
         self.runner, self.chain, self.cfg = runner, chain, cfg
         self.index, self.seed, self.ipt = index, seed, ipt
+        self.restart_q0 = restart_q0
         self.tol = (cfg.pos_tol, cfg.rot_tol)
 
     # iteration limits: iters_per_trial > 0 overrides the defaults (full MNI for parallel
@@ -125,6 +129,9 @@ class _Run:
         i32 = jnp.int32
         if st.kind == "single":
             return self.trials(self.cfg, T, q0[:, None], active, True)
+        if st.kind == "restart":
+            return self.runner.restart(self.cfg, T, q0 if self.restart_q0 else None, active,
+                                       st.k, self.seed)
         if st.kind == "race":
             cfgs = race_configs(self.chain, st.configs, self.cfg, dtype)
             r = self.runner.run_trials(cfgs, T, jnp.repeat(q0[:, None], len(cfgs), 1), active,
@@ -148,11 +155,14 @@ class _Run:
 
 
 def run_plan(runner, chain: Chain, cfg: SolverConfig, T, q0, plan: Plan, *, index=None,
-             seed=0, iters_per_trial=-1) -> IKResult:
+             seed=0, iters_per_trial=-1, restart_q0=True) -> IKResult:
     """Run ``plan`` on prepared targets ``T (N, 4, 4)`` / starts ``q0 (N, dof)`` with the
     (dtype-cast) ``cfg``: stage ``i + 1`` only on the targets stages ``0 .. i`` left
-    unsolved. ``iters_per_trial <= 0`` means the default iteration limits."""
-    run = _Run(runner, chain, cfg, index, seed, jnp.asarray(iters_per_trial, jnp.int32))
+    unsolved. ``iters_per_trial <= 0`` means the default iteration limits. ``restart_q0``:
+    whether a restart stage starts trial 0 from ``q0`` (False: from its seed bank, as when
+    the caller gave no ``q0``)."""
+    run = _Run(runner, chain, cfg, index, seed, jnp.asarray(iters_per_trial, jnp.int32),
+               restart_q0)
     N = T.shape[0]
     active = jnp.ones((N,), bool)
     out = None

@@ -14,7 +14,6 @@ from ..compile_options import jit
 from ..solvers.implicit import implicit_solve
 from ..solvers.inputs import is_concrete
 from ..solvers.result import IKResult
-from .plan import Plan
 from .pool import lanes_for, pool_solve
 from .restarts import cached_bank
 
@@ -95,17 +94,17 @@ def pad_rows(a, rows: int, fill):
     return np.concatenate([a, pad])
 
 
-def pool_call(chain, cfg, T, q, seed, plan: Plan, lead=None) -> IKResult:
-    """The restart pool on ``T`` (N, 4, 4), padded to a power of two, results shaped
-    ``lead`` (default ``(N,)``). Concrete targets are padded on the host, so every batch size
-    of a bucket runs the bucket's one compiled program; traced inputs are padded inside the
-    caller's trace and go through :func:`differentiable`."""
+def pool_call(chain, cfg, T, q, seed, trials: int, lead=None) -> IKResult:
+    """The restart pool (``trials`` per target) on ``T`` (N, 4, 4), padded to a power of
+    two, results shaped ``lead`` (default ``(N,)``). Concrete targets are padded on the host,
+    so every batch size of a bucket runs the bucket's one compiled program; traced inputs are
+    padded inside the caller's trace and go through :func:`differentiable`."""
     N = T.shape[0]
     B = bucket_size(N)
     bank = cached_bank(chain, seed, T.dtype, cfg.ee) if q is None else None
     chain = on_device(chain)
     seed = seed if isinstance(seed, jax.core.Tracer) else np.int32(seed)
-    k = int(plan.stages[0].k)
+    k = int(trials)
     lead = (N,) if lead is None else tuple(lead)
     # nothing to differentiate: the fast path (a chain from on_device's store is concrete)
     if (_stored(chain) or is_concrete(chain)) and is_concrete(T, q, cfg, seed):

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..solvers.driver import finalize_lane, init_lane, run_lane
 from ..solvers.result import IKResult
+from .entry import pool_call
 from .starts import kdtree_starts
 from .traced import group_trials
 
@@ -163,6 +164,22 @@ class HostRunner:
             q = kdtree_starts(index, jnp.asarray(T_np[pad]), k, T_np.dtype)
             out[sel] = np.asarray(q)[:len(sel)]
         return jnp.asarray(out)
+
+    def restart(self, cfg, T, q0, active, k, seed):
+        """The restart pool on the active targets only (padded to its power-of-two bucket by
+        :func:`jaxik.multistart.entry.pool_call`); the other rows are left empty."""
+        T_np = np.asarray(T)
+        N = T_np.shape[0]
+        idx = np.flatnonzero(np.asarray(active))
+        out = empty_result((N,), self.chain.dof, T_np.dtype)._asdict()
+        if len(idx):
+            r = pool_call(self.chain, cfg, T_np[idx], None if q0 is None else
+                          np.asarray(q0)[idx], seed, k)
+            for name, v in r._asdict().items():
+                v = np.asarray(v)
+                out[name] = out[name].astype(v.dtype, copy=False)
+                out[name][idx] = v
+        return IKResult(**{name: jnp.asarray(v) for name, v in out.items()})
 
     def run_trials(self, cfgs, T, starts, active, stop_groups):
         T_np, st_np = np.asarray(T), np.asarray(starts)

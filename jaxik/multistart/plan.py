@@ -6,7 +6,9 @@ Strategy language (``jaxik.solve(..., seeds=...)``):
     up to ``K`` trials per target of at most MNI iterations each, ended early when they
     stall; trial 0 from the nearest configuration of a small seed bank (or ``q0`` when given),
     later trials from random in-limit configurations, all scheduled on one compiled pool of
-    lanes. Needs the configuration :data:`jaxik.DEFAULT_CONFIG` computes in closed form.
+    lanes. Needs the configuration :data:`jaxik.DEFAULT_CONFIG` computes in closed form. A
+    stage like any other: ``"restart:16,kdtree:10"`` gives the targets 16 restarts leave
+    unsolved the ten nearest seed-bank starts.
 ``"single"``
     one start (``q0``, default the thesis's ``q_l + 0.3 (q_h - q_l)``).
 ``"serial:K"`` (thesis Test 8, MSPT-K)
@@ -123,6 +125,12 @@ class Plan:
 
     @property
     def is_restart(self) -> bool:
+        """The plan is the restart pool alone (``"restart:K"``): the default solver's path."""
+        return len(self.stages) == 1 and self.stages[0].kind == "restart"
+
+    @property
+    def uses_restart(self) -> bool:
+        """Some stage is a restart pool (alone or in a cascade)."""
         return any(s.kind == "restart" for s in self.stages)
 
     @property
@@ -200,11 +208,7 @@ def _parse_text(strategy: str) -> Plan:
     texts = [t.strip() for t in strategy.split(",")]
     if any(not t for t in texts):
         raise ValueError(f"seeds: a cascade is 'A,B' with non-empty stages, got {strategy!r}")
-    plan = Plan(tuple(_stage(t, strategy) for t in texts))
-    if plan.is_restart and len(plan.stages) > 1:
-        raise ValueError(f"seeds: 'restart:K' is a whole strategy and cannot be part of a "
-                         f"cascade, got {strategy!r}")
-    return plan
+    return Plan(tuple(_stage(t, strategy) for t in texts))
 
 
 def parse_strategy(strategy: str):

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from ..solvers.driver import finalize_lane, init_lane, run_lane
+from .pool import lanes_for, pool_solve
 from .starts import kdtree_starts
 
 __all__ = ["TracedRunner", "group_trials"]
@@ -29,12 +30,17 @@ def group_trials(cfgs):
 class TracedRunner:
     """``run_trials`` over all ``N * K`` lanes at once (see :mod:`jaxik.multistart.engine`)."""
 
-    def __init__(self, chain, round_iters):
+    def __init__(self, chain, round_iters, bank=None):
         self.chain = chain
         self.ri = jnp.asarray(round_iters, jnp.int32)
+        self.bank = bank       # the restart pool's seed bank (None: built in the trace)
 
     def kdtree_starts(self, index, T, k, active):
         return kdtree_starts(index, T, k, T.dtype)
+
+    def restart(self, cfg, T, q0, active, k, seed):
+        return pool_solve(self.chain, cfg, T, active, seed, k, q0,
+                          None if q0 is not None else self.bank, lanes=lanes_for(T.shape[0]))
 
     def run_trials(self, cfgs, T, starts, active, stop_groups):
         chain = self.chain
