@@ -1,11 +1,12 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import analytic, control, distributed, kdtree, metrics, multistart, rotations, stream
+from . import analytic, cache, control, distributed, kdtree, metrics, multistart, rotations, stream
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
                          solve_batch)
 from .dispatch import solve
+from .cache import enable_compilation_cache
 from .solvers.lm import DEFAULT_CONFIG
 from .solvers import IKResult, SolverConfig, Status
 from .solvers.implicit import solution_jacobian
@@ -26,6 +27,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "analytic",
+    "cache",
+    "enable_compilation_cache",
     "control",
     "track",
     "generate",

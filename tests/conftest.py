@@ -1,18 +1,10 @@
 """Shared test helpers. Tests run with float64 enabled so that float64 paths are exercised;
-float32 paths are tested by passing float32 arrays explicitly (x64 mode keeps them float32)."""
+float32 paths are tested by passing float32 arrays explicitly (x64 mode keeps them float32),
+and ``test_x64_off.py`` runs jax's default settings in a subprocess. XLA compiles at its
+default optimisation level, as for every user: the suite saves compile time by sharing
+compiled programs (the persistent cache below), never by changing the generated code."""
 
 import os
-
-# The suite compiles hundreds of distinct small programs and runs each briefly, so LLVM's
-# optimisation passes are most of its time. Level 0 keeps XLA's own graph optimisations and
-# IEEE arithmetic (no fast-math either way) and cuts the compile time by about a third; the
-# generated code differs, so results agree with an optimised build to rounding only (which a
-# redundant arm's iterations can carry to ~1e-4 rad in the null space, never past a tolerance).
-# Subprocesses started by the tests (the CLI, the benchmark scripts) inherit it. A caller's own
-# XLA_FLAGS setting of the level wins.
-_flags = os.environ.get("XLA_FLAGS", "")
-if "xla_backend_optimization_level" not in _flags:
-    os.environ["XLA_FLAGS"] = (_flags + " --xla_backend_optimization_level=0").strip()
 
 # One compilation cache for the whole session, shared with the subprocesses (the CLI, the
 # benchmark scripts, the multi-process runs): the same solver program is compiled once, not once
