@@ -181,6 +181,17 @@ def check_q(chain: Chain, q, name: str = "q"):
     values are concrete, i.e. not inside a caller's ``jit``) finite."""
     if not isinstance(chain, Chain):
         raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
+    if q is None or isinstance(q, (str, bytes)):
+        raise ValueError(f"{name} must be an array of numbers of shape (..., {chain.dof}), "
+                         f"got {q!r}")
+    if not isinstance(q, (jax.Array, np.ndarray)):  # lists, scalars, other array types
+        try:
+            q = np.asarray(q)
+        except Exception as exc:  # ragged nested lists and the like
+            raise ValueError(f"{name} must be an array of numbers of shape (..., {chain.dof}) "
+                             f"({exc})") from None
+    if np.dtype(q.dtype).kind not in "biuf":
+        raise ValueError(f"{name} must hold real numbers, got dtype {q.dtype}")
     q = jnp.asarray(q)
     if not jnp.issubdtype(q.dtype, jnp.floating):
         q = q.astype(jnp.result_type(float))

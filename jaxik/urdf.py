@@ -56,6 +56,9 @@ def _read_source(text_or_path) -> str:
                          f"{type(text_or_path).__name__}")
     if text_or_path.lstrip().startswith("<"):
         return text_or_path
+    if os.path.isdir(text_or_path):
+        raise ValueError(f"URDF path {text_or_path!r} is a directory, not a URDF file (pass "
+                         f"the path of the .urdf file inside it)")
     if not os.path.isfile(text_or_path):
         raise ValueError(f"URDF file {text_or_path!r} does not exist (and the argument is not "
                          f"XML text)")

@@ -220,12 +220,14 @@ def test_solve_command_rejects_malformed_files(tmp_path):
 def test_load_targets_errors(tmp_path):
     T = np.asarray(jaxik.fk(jaxik.load_robot("puma"), np.zeros(6)))[None]
     cases = {
-        "nan.csv": ("\n".join([",".join(["1"] * 16), ",".join(["nan"] * 16)]), "pose 2 has non-finite"),
+        "nan.csv": ("\n".join([",".join(["1"] * 16), ",".join(["nan"] * 16)]),
+                    r"row 1 \(0-based\) has non-finite"),
         "row.csv": (",".join(f"{v}" for v in T.reshape(16)[:12]) + ",0,0,1,1", "last row of a 4x4 pose"),
         "hdr.csv": ("a,b,c\n", "no target rows"),
         "ragged.csv": ("1,2,3,4,5,6,7\n" + ",".join(["0"] * 16), r"different numbers of columns \[7, 16\]"),
-        "text.csv": (",".join(["1"] * 16) + "\n1,2,oops", "line 2 is not a row of numbers"),
-        "zq.csv": ("1,2,3,0,0,0,0", "row 1: the quaternion has zero"),
+        "text.csv": (",".join(["1"] * 16) + "\n1,2,oops",
+                     r"line 2, row 1 \(0-based\), is not a row of numbers"),
+        "zq.csv": ("1,2,3,0,0,0,0", r"row 0 \(0-based\): the quaternion has zero"),
         "junk.npy": ("not numpy", "not a readable numpy file"),
         "junk.npz": ("not a zip", "not a readable numpy file"),
         "t.xlsx": ("", "unknown file type"),
@@ -251,3 +253,120 @@ def test_load_targets_errors(tmp_path):
         load_targets(str(tmp_path / "absent.csv"))
     np.savez(tmp_path / "p.npz", poses=T.reshape(1, 16))
     np.testing.assert_array_equal(load_targets(str(tmp_path / "p.npz")), T)
+
+
+# ---------------------------------------------------------------------- usage errors
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A 5-sample path of PR2-arm poses, the same path with sample 3 scaled x3, one with
+    sample 2 reflected (det -1), and a target file whose row 1 is scaled."""
+    d = tmp_path_factory.mktemp("usage")
+    arm = jaxik.load_robot("pr2_left_arm")
+    T = np.asarray(jaxik.fk(arm, arm.midrange()))
+    P = np.broadcast_to(T, (5, 4, 4)).copy()
+    out = {"dir": d}
+    for name, k, M in (("path", None, None), ("scaled", 3, 3 * np.eye(3)),
+                       ("reflected", 2, np.diag([1.0, 1.0, -1.0]))):
+        Q = P.copy()
+        if k is not None:
+            Q[k, :3, :3] = Q[k, :3, :3] @ M
+        np.savetxt(d / f"{name}.csv", Q.reshape(5, 16), delimiter=",", fmt="%.17g")
+        out[name] = str(d / f"{name}.csv")
+    S = T.copy()
+    S[:3, :3] *= 3
+    np.savetxt(d / "targets.csv", np.stack([T, S]).reshape(2, 16), delimiter=",")
+    out["targets"] = str(d / "targets.csv")
+    return out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["track", "{path}", "--dt", "0"], "argument --dt: must be > 0, got '0'"),
+    (["track", "{path}", "--dt", "0.01", "--qdot-max", "-1"],
+     "argument --qdot-max: must be > 0, got '-1'"),
+    (["track", "{path}", "--dt", "0.01", "--chunk", "0"],
+     "argument --chunk: must be an integer >= 1, got '0'"),
+    (["track", "{path}", "--dt", "0.01", "--damping", "-0.1"],
+     "argument --damping: must be >= 0, got '-0.1'"),
+    (["track", "{path}", "--dt", "0.01", "--inverse", "magic"], "--inverse must be one of"),
+    (["track", "{path}", "--dt", "0.01", "--metric", "Nope"], "--metric: unknown metric key"),
+    (["track", "{path}", "--dt", "0.01", "--q0", "1 2"],
+     "--q0 has 2 values, robot 'pr2_left_arm' has 7 joints"),
+    (["track", "{path}", "--dt", "0.01", "--q0", "10 0 0 0 0 0 0"],
+     "--q0 is outside the joint limits of chain 'pr2_left_arm': joint 'shoulder_pan'"),
+    (["track", "{path}", "--dt", "0.01", "--ee", "hand"],
+     "--ee: unknown end-effector 'hand' for chain 'pr2_left_arm'; known: ['ee']"),
+    (["track", "--poses", "{scaled}", "--dt", "0.01"],
+     "--poses must hold homogeneous transforms"),
+    (["track", "--poses", "{scaled}", "--dt", "0.01"],
+     "in row 3 (0-based) is not (|R^T R - I| = 8, det = 27"),
+    (["track", "--poses", "{reflected}", "--dt", "0.01"], "in row 2 (0-based) is not"),
+    (["track", "--poses", "{dir}", "--dt", "0.01"], "--poses: {dir}: is a directory"),
+    (["track", "{path}", "--dt", "0.01", "--out", "{dir}/x.xlsx"],
+     "--out {dir}/x.xlsx: unknown file type (use a .csv or .npz file name)"),
+    (["generate", "--target", "0 0 0 1 0 0 0", "--dt", "0.01", "--qdot-max", "1"],
+     "the following arguments are required: --qddot-max"),
+    (["generate", "--target", "1 2 3", "--dt", "0.01", "--qdot-max", "1", "--qddot-max", "9"],
+     "--target must be 7 or 16 numbers, got 3"),
+    (["generate", "--target", "0 0 0 0 0 0 0", "--dt", "0.01", "--qdot-max", "1",
+      "--qddot-max", "9"], "--target must hold a position and a unit quaternion"),
+    (["generate", "--target", "2 0 0 0 0 2 0 0 0 0 2 0 0 0 0 1", "--dt", "0.01",
+      "--qdot-max", "1", "--qddot-max", "9"], "--target must hold homogeneous transforms"),
+    (["generate", "--targets", "{targets}", "--dt", "0.01", "--qdot-max", "1",
+      "--qddot-max", "9"], "--targets must hold homogeneous transforms"),
+    (["fk", "--robot", "nope"], "--robot: unknown robot 'nope'"),
+    (["fk", "--urdf", "{dir}"], "--urdf: URDF path '{dir}' is a directory"),
+    (["fk", "--robot", "pa10", "--q", "1 2"], "--q has 2 values"),
+    (["solve", "--robot", "pr2_left_arm", "--targets", "{targets}", "--quiet"],
+     "--targets must hold homogeneous transforms"),
+    (["solve", "--robot", "pr2_left_arm", "--targets", "{targets}", "--quiet"],
+     "in row 1 (0-based) is not"),
+    (["solve", "--robot", "puma", "--random", "2", "--config", "NOPE", "--quiet"],
+     "--config NOPE: "),
+])
+def test_usage_errors_name_the_flag(files, argv, message, capsys):
+    """Every refused input is argparse's usage error (exit status 2, the usage line and
+    ``jaxik <command>: error: ...`` on stderr) and names its flag; rows count from 0."""
+    if argv[0] in ("track", "generate"):
+        argv = argv[:1] + ["--robot", "pr2_left_arm", "--out", "{dir}/o.csv"] + argv[1:]
+    argv = [a for arg in argv for a in
+            (["--poses", "{path}"] if arg == "{path}" else [arg])]
+    argv = [a.format(**files) for a in argv]
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]
+    assert e.value.code == 2 and err.startswith("usage: jaxik " + argv[0])
+    assert last.startswith(f"jaxik {argv[0]}: error: ") and message.format(**files) in last, err
+
+
+def test_track_help_describes_each_flag(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["track", "--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "module help" not in text
+    for needle in ("--poses FILE the end-effector path: a .csv/.txt file with one pose per line",
+                   "(B, S, 4, 4)", "--dt DT sample time (s), > 0",
+                   "--qdot-max QDOT_MAX joint speed limit", "--out FILE output file, .csv or .npz",
+                   "path files (--poses FILE)", "<joint>_dot speeds", "x,y,z,qw,qx,qy,qz",
+                   "--ee EE the end-effector that follows the poses"):
+        assert needle in text, needle
+
+
+def test_strict_is_deprecated_and_changes_nothing_with_the_default_config(capsys):
+    from jaxik.cli import build_parser
+    from jaxik.cli.solve import _solve_options
+
+    def options(*extra):
+        return _solve_options(build_parser().parse_args(
+            ["solve", "--robot", "puma", "--random", "2", *extra]))
+
+    assert options("--strict")[0] == options()[0] == jaxik.DEFAULT_CONFIG
+    assert options("--strict", "--float32")[0] == options("--float32")[0]
+    strict = options("--config", "THESIS", "--strict")[0]
+    assert strict.criterion == "geodesic" and float(strict.pos_tol) == 1e-6
+    assert float(options("--config", "THESIS")[0].pos_tol) == 0.01
+    with pytest.raises(SystemExit):
+        main(["solve", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--strict deprecated, changes nothing with the default config" in text

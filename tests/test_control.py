@@ -229,6 +229,32 @@ def test_s_figure(arm, sfig):
     assert remainder.max() < 2e-6
 
 
+def test_reported_rates_respect_qdot_max(arm, sfig):
+    """The S-figure at qdot_max = 0.25 rad/s, where the limit binds: the reported joint
+    speeds are the rates the law applied, (q[k+1] - q[k]) / dt, all within the limit (a cubic
+    spline through these samples reaches 0.29 rad/s), zero at the last sample, and qddot is
+    their change; sample() moves on straight lines at those rates."""
+    P, dt = sfig
+    q0 = posture(arm, "writing")
+    tr = control.track(arm, P, q0, dt=dt, relative=True, qdot_max=0.25, config=_cfg(dt))
+    q, qd, qdd = (np.asarray(x) for x in (tr.q, tr.qdot, tr.qddot))
+    assert np.abs(qd).max() <= 0.25 and np.asarray(tr.max_speed).max() <= 0.25
+    np.testing.assert_allclose(np.asarray(tr.max_speed).max(), 0.25, rtol=1e-12)  # binds
+    np.testing.assert_allclose(qd[:-1], np.diff(q, axis=0) / dt, rtol=1e-12, atol=1e-15)
+    assert np.all(qd[-1] == 0.0)
+    np.testing.assert_allclose(qdd, np.diff(np.vstack([np.zeros((1, 7)), qd]), axis=0) / dt,
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(tr.max_acceleration), np.abs(qdd).max(0), rtol=1e-15)
+    k = 300
+    val, vel, _ = (np.asarray(x) for x in tr.sample([(k + 0.25) * dt, (k + 0.5) * dt]))
+    np.testing.assert_allclose(val[1], 0.5 * (q[k] + q[k + 1]), atol=1e-12)
+    np.testing.assert_allclose(val[0], q[k] + 0.25 * (q[k + 1] - q[k]), atol=1e-12)
+    np.testing.assert_array_equal(vel, np.stack([qd[k], qd[k]]))
+    df = tr.to_dataframe()
+    dots = df[[f"{n}_dot" for n in arm.active_joint_names]].to_numpy()
+    assert np.abs(dots).max() <= 0.25
+
+
 def test_divergence_lock(arm, sfig):
     """A path that leaves the workspace and comes back: no NaN, no jump, the arm holds still
     while the target is out of reach and tracks again when it returns."""
@@ -356,6 +382,7 @@ def test_praying_to_writing_generation(arm):
     _, qd, qdd = (np.asarray(x) for x in g.sample(times))
     assert np.abs(qd).max() <= 1.0 + 1e-9
     assert np.abs(qdd).max() <= 100.0 * (1 + 1e-9)
+    assert np.abs(np.asarray(g.qdot)).max() <= 1.0 and np.asarray(g.max_speed).max() <= 1.0
     np.testing.assert_allclose(np.asarray(g.max_speed).max(), np.abs(qd).max(), rtol=0.02)
     q = np.asarray(g.q)
     lim = np.asarray(arm.limited)
@@ -393,6 +420,46 @@ def test_bad_inputs(arm):
         control.generate(arm, np.eye(4), q0, dt=0.01, qdot_max=1.0, qddot_max=None)
 
 
+def test_poses_and_start_are_checked_as_solve_checks_targets(arm):
+    """Reflected (det -1) or scaled (x3) samples are refused like jaxik.solve's targets, with
+    the argument and the sample index; a start 10 rad outside the joint limits is refused;
+    one within Q0_LIMIT_TOL of a limit is moved onto it; a rotation written with 6 decimals
+    is accepted."""
+    q0 = posture(arm, "praying")
+    P = np.broadcast_to(np.eye(4), (5, 4, 4)).copy()
+    for k, factor in ((3, np.diag([-1.0, 1.0, 1.0])), (2, 3.0 * np.eye(3))):
+        bad = P.copy()
+        bad[k, :3, :3] = factor
+        with pytest.raises(ValueError, match=rf"poses must hold homogeneous transforms.*"
+                                             rf"index \({k},\)"):
+            control.track(arm, bad, q0, dt=0.01)
+        with pytest.raises(ValueError, match=r"T_target must hold homogeneous"):
+            control.generate(arm, bad[k], q0, dt=0.01, qdot_max=1.0, qddot_max=10.0)
+    with pytest.raises(ValueError, match=r"poses must hold.*index \(1, 3\)"):  # a batch
+        bad = np.stack([P, P])
+        bad[1, 3, :3, :3] *= 3
+        control.track(arm, bad, q0, dt=0.01)
+    far = q0.copy()
+    far[0] = arm.upper[0] + 10.0
+    with pytest.raises(ValueError, match=r"q0 is outside the joint limits.*'shoulder_pan' "
+                                         r"\(index 0\)"):
+        control.track(arm, P, far, dt=0.01)
+    with pytest.raises(ValueError, match=r"q0 is outside the joint limits.*start \(1,\)"):
+        control.generate(arm, np.eye(4), np.stack([q0, far]), dt=0.01, qdot_max=1.0,
+                         qddot_max=10.0)
+    near = q0.copy()
+    near[3] = arm.lower[3] - 0.5 * control_api.Q0_LIMIT_TOL
+    fixed = np.asarray(control_api.check_start(arm, near))
+    assert fixed[3] == arm.lower[3] and np.array_equal(np.delete(fixed, 3), np.delete(near, 3))
+    np.testing.assert_array_equal(np.asarray(control_api.check_start(arm, q0)), q0)
+    six = np.round(np.asarray(jaxik.fk(arm, q0)), 6)  # |R^T R - I| ~ 1e-6: still a pose
+    assert control_api._poses(np.stack([six, six]), "poses").shape == (2, 4, 4)
+    bad = P.copy()
+    bad[2, :3, :3] *= 3
+    with pytest.raises(ValueError, match=r"index \(2,\)"):   # the path relative to the start
+        control.track(arm, bad, q0, dt=0.01, relative="tool")
+
+
 # ---------------------------------------------------------------------- CLI
 def test_cli_track_round_trip(arm, sfig, tmp_path, capsys):
     """``jaxik track`` on the S-figure written as a CSV file gives the library's joints."""
@@ -405,17 +472,24 @@ def test_cli_track_round_trip(arm, sfig, tmp_path, capsys):
     np.savetxt(path, P.reshape(len(P), 16), delimiter=",", fmt="%.17g")
     out = tmp_path / "joints.csv"
     rc = main(["track", "--robot", "pr2_left_arm", "--poses", str(path), "--dt", repr(dt),
-               "--relative", "base", "--q0", "writing", "--qdot-max", "1",
+               "--relative", "base", "--q0", "writing", "--qdot-max", "0.25",
                "--gain", repr(1.0 / dt), "--out", str(out)])
     assert rc == 0
-    assert "1/1 succeeded" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "1/1 succeeded" in printed and "max speed 0.25 rad/s" in printed
     df = pd.read_csv(out)
-    ref = control.track(arm, P, posture(arm, "writing"), dt=dt, relative=True, qdot_max=1.0,
+    ref = control.track(arm, P, posture(arm, "writing"), dt=dt, relative=True, qdot_max=0.25,
                         config=_cfg(dt))
     names = list(arm.active_joint_names)
     assert len(df) == S and list(df.columns[:8]) == ["t"] + names
     np.testing.assert_allclose(df[names].to_numpy(), np.asarray(ref.q), atol=1e-12)
     np.testing.assert_allclose(df["t"].to_numpy(), np.asarray(ref.t), atol=1e-12)
-    with pytest.raises(SystemExit, match="q0"):
+    # the speeds written are the rates applied, within --qdot-max
+    dots = df[[f"{n}_dot" for n in names]].to_numpy()
+    assert np.abs(dots).max() <= 0.25
+    np.testing.assert_allclose(dots[:-1], np.diff(df[names].to_numpy(), axis=0) / dt,
+                               rtol=1e-9, atol=1e-12)
+    with pytest.raises(SystemExit, match="--q0 has 2 values") as e:
         main(["track", "--robot", "pr2_left_arm", "--poses", str(path), "--dt", "0.01",
               "--q0", "1 2", "--out", str(out)])
+    assert e.value.code == 2

@@ -176,3 +176,13 @@ def test_bad_q_is_rejected_with_clear_errors():
         jaxik.fk(chain, np.zeros(7), ee="gripper")
     with pytest.raises(TypeError, match="chain must be a jaxik.Chain"):
         jaxik.fk("pa10", np.zeros(7))
+    # not numbers: a ValueError naming q, never a SyntaxError from parsing a string
+    for bad, match in (("0 0 0", r"q must be an array of numbers of shape \(\.\.\., 7\), got '0 0 0'"),
+                       (None, "q must be an array of numbers"),
+                       ([[0.0] * 7, [0.0] * 6], "q must be an array of numbers"),
+                       (np.array(["0"] * 7), "q must hold real numbers, got dtype <U1"),
+                       (np.zeros(7) + 1j, "q must hold real numbers, got dtype complex128")):
+        with pytest.raises(ValueError, match=match):
+            jaxik.fk(chain, bad)
+    with pytest.raises(ValueError, match="q0 must be an array of numbers"):
+        jaxik.control.track(chain, np.broadcast_to(np.eye(4), (2, 4, 4)), "0 0 0", dt=0.1)

@@ -59,6 +59,13 @@ def test_urdf_from_path_and_sub_chain(tmp_path):
     np.testing.assert_allclose(np.asarray(jaxik.fk(sub, q[2:5])), expect, atol=1e-12)
 
 
+def test_directory_is_named_as_a_directory(tmp_path):
+    with pytest.raises(ValueError, match=r"URDF path '.*' is a directory, not a URDF file"):
+        jaxik.Chain.from_urdf(str(tmp_path))
+    with pytest.raises(ValueError, match="does not exist"):
+        jaxik.Chain.from_urdf(str(tmp_path / "absent.urdf"))
+
+
 def _rodrigues(axis, angle):
     k = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])

@@ -9,6 +9,10 @@ jaxik.cli`` runs it too. The subcommands live in :mod:`jaxik.cli.solve` (batch I
 
 The command line runs in float64 (it is an application, so it may choose the precision;
 the library itself never changes jax's global configuration).
+
+A refused input is a usage error that names its flag (``jaxik track: error: argument --dt:
+must be > 0, got '0'``, exit status 2; :mod:`jaxik.cli.usage`); rows of target and path
+files are counted from 0, as the ``target`` column of the results.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 from .model import add_model_args, load_model
 from .solve import add_solve_parser
 from .control import add_control_parsers
+from .usage import Parser, flag_message
 
 __all__ = ["main", "build_parser"]
 
@@ -45,13 +50,14 @@ def _parse_q(text: str, dof: int, deg: bool, chain) -> np.ndarray:
     try:
         vals = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        raise SystemExit(f"error: --q must be {dof} numbers separated by spaces or commas, got {text!r}")
+        raise ValueError(f"--q must be {dof} numbers separated by spaces or commas, got "
+                         f"{text!r}") from None
     if len(vals) != dof:
-        raise SystemExit(f"error: --q has {len(vals)} values but robot {chain.name!r} has {dof} joints "
+        raise ValueError(f"--q has {len(vals)} values but robot {chain.name!r} has {dof} joints "
                          f"({', '.join(chain.active_joint_names)})")
     q = np.asarray(vals, dtype=np.float64)
     if not np.all(np.isfinite(q)):
-        raise SystemExit(f"error: --q values must be finite, got {text!r}")
+        raise ValueError(f"--q values must be finite, got {text!r}")
     if deg:
         scale = np.array([np.pi / 180 if k == "revolute" else 1.0 for k in chain.active_kinds])
         q = q * scale
@@ -69,14 +75,15 @@ def _cmd_fk(args) -> int:
     else:
         q = _parse_q(args.q, chain.dof, args.deg, chain)
     try:
-        T = np.asarray(fk(chain, q, ee=args.ee))
+        ee = chain.ee_index(args.ee)
     except ValueError as exc:
-        raise SystemExit(f"error: {exc}")
+        raise ValueError(f"--ee: {exc}") from None
+    T = np.asarray(fk(chain, q, ee=ee))
     if args.json:
         print(json.dumps(dict(robot=chain.name, q=q.tolist(), pose=T.tolist())))
         return 0
     np.set_printoptions(precision=6, suppress=True)
-    print(f"robot {chain.name} ({chain.dof} dof), end-effector {chain.ee_names[chain.ee_index(args.ee)]!r}")
+    print(f"robot {chain.name} ({chain.dof} dof), end-effector {chain.ee_names[ee]!r}")
     print("q [rad|m]:", q)
     print("pose (4x4, base frame, metres):")
     print(T)
@@ -84,28 +91,34 @@ def _cmd_fk(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jaxik", description="Batched inverse kinematics in JAX.")
+    p = Parser(prog="jaxik", description="Batched inverse kinematics in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("robots", help="list the bundled robots")
     r.add_argument("--json", action="store_true", help="machine-readable output")
-    r.set_defaults(func=_cmd_robots)
+    r.set_defaults(func=_cmd_robots, parser=r, flags={})
     f = sub.add_parser("fk", help="forward kinematics of a bundled robot or a URDF chain")
     add_model_args(f)
     f.add_argument("--q", help="joint values, space or comma separated (default: mid-range)")
     f.add_argument("--deg", action="store_true", help="revolute values in --q are degrees")
     f.add_argument("--ee", default=0, help="end-effector index or name (trees)")
     f.add_argument("--json", action="store_true", help="machine-readable output")
-    f.set_defaults(func=_cmd_fk)
+    f.set_defaults(func=_cmd_fk, parser=f, flags={"q": "--q", "ee": "--ee"})
     add_solve_parser(sub)
     add_control_parsers(sub)
     return p
 
 
 def main(argv=None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status. A
+    refused input raises ``SystemExit(2)`` after printing the usage and a message naming the
+    flag (``str()`` of the exception is that message)."""
     args = build_parser().parse_args(argv)
     if isinstance(getattr(args, "ee", 0), str) and args.ee.isdigit():
         args.ee = int(args.ee)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as exc:
+        args.parser.error(flag_message(exc, getattr(args, "flags", {})))
 
 
 if __name__ == "__main__":

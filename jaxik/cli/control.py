@@ -12,105 +12,198 @@
 ``praying`` for the PR2 arms); default: the joint mid-range. The output CSV is the
 :meth:`jaxik.control.Trajectory.to_dataframe` table (``t``, joints, speeds, accelerations,
 pose errors, a ``trajectory`` column for batches); ``.npz`` stores the arrays. Batches run in
-chunks of ``--chunk`` trajectories with a progress line per chunk on stderr.
+chunks of ``--chunk`` trajectories with a progress line per chunk on stderr. ``track`` writes
+the joint rates a controller sends at each sample (within ``--qdot-max``).
+
+Every input is checked before any work and a refused one is a usage error naming its flag
+(exit status 2): the numbers, ``--out``, the model, the poses (rigid transforms, as
+``jaxik solve`` requires of its targets; the first bad row named counted from 0), ``--q0``
+(within the joint limits) and ``--ee``.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 import time
 
 import numpy as np
 
 from .model import add_model_args, load_model
+from .usage import int_at_least, non_negative, positive, zero_based
 
-__all__ = ["add_control_parsers", "run_track", "run_generate"]
+__all__ = ["add_control_parsers", "run_track", "run_generate", "FLAGS"]
+
+#: library argument -> flag, for the messages of the library's own checks
+FLAGS = {"poses": "--poses", "T_target": "--target", "q0": "--q0", "dt": "--dt",
+         "qdot_max": "--qdot-max", "qddot_max": "--qddot-max", "ee": "--ee",
+         "order": "--order", "relative": "--relative", "metric": "--metric",
+         "inverse": "--inverse", "joint_map": "--joint-map", "objective": "--objective",
+         "gain": "--gain", "damping": "--damping", "max_duration": "--max-duration"}
+
+_PATHS = """\
+path files (--poses FILE), poses in metres and the robot's base frame, one sample every --dt:
+  .csv / .txt  one pose per line, values separated by commas, an optional header line;
+               16 columns (the row-major 4x4 pose) or 7 (x,y,z,qw,qx,qy,qz, scalar first)
+  .npy / .npz  (S, 4, 4), (S, 16) or (S, 7) for one path, (B, S, 4, 4) for a batch of B
+               paths (npz: an array named poses, T or path, or the file's first array)
+  With --relative base/tool the poses are offsets from the start pose (the first sample
+  should then be the identity). Rotations within 1e-4 of orthonormal are accepted and
+  re-orthonormalised; rows are counted from 0 in messages.
+"""
+
+_OUTPUT = """\
+output (--out FILE):
+  .csv  the Trajectory.to_dataframe table: t, <joint> values, <joint>_dot speeds and
+        <joint>_ddot accelerations, pos_err (m), rot_err (rad), locked; a leading
+        trajectory column for a batch
+  .npz  the arrays t, q, qdot, qddot, pos_err, rot_err, locked, success, status, steps,
+        duration and joint_names
+"""
 
 
-def _positive_float(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise SystemExit(f"error: expected a number, got {text!r}") from None
-    if not (v > 0 and np.isfinite(v)):
-        raise SystemExit(f"error: expected a positive finite number, got {text!r}")
-    return v
-
-
-def _common(p):
+def _common(p, limits_required=False):
     add_model_args(p)
     p.add_argument("--q0", default=None,
-                   help="start joints (space/comma separated), or a posture name "
-                        "(writing, praying: PR2 arms); default mid-range")
-    p.add_argument("--deg", action="store_true", help="--q0 values are degrees")
-    p.add_argument("--dt", type=_positive_float, required=True, help="sample time (s)")
-    p.add_argument("--qdot-max", type=_positive_float, default=None, help="joint speed limit (rad/s)")
-    p.add_argument("--qddot-max", type=_positive_float, default=None,
-                   help="joint acceleration limit (rad/s^2)")
-    p.add_argument("--inverse", default="JPI", help="JPI, DLS or DLS(ADF)")
-    p.add_argument("--damping", type=float, default=0.01, help="DLS damping (start value for ADF)")
-    p.add_argument("--joint-map", default="none", help="none or VJM(TM)")
-    p.add_argument("--objective", default=None, help="null-space cost: zghal or midrange")
-    p.add_argument("--metric", default="DiCaCo+AxInPr(ijk)", help="pose metric key")
-    p.add_argument("--gain", type=_positive_float, default=None, help="k in 1/s (default 1/dt)")
-    p.add_argument("--order", type=int, choices=(1, 2), default=1, help="control law order")
-    p.add_argument("--chunk", type=int, default=256, help="trajectories per compiled call")
-    p.add_argument("--out", required=True, metavar="FILE", help="output .csv or .npz")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+                   help="start joints, dof values separated by spaces or commas, or a posture "
+                        "name (writing, praying: PR2 arms); default the joint mid-range. Must "
+                        "lie within the joint limits")
+    p.add_argument("--deg", action="store_true",
+                   help="revolute joint values in --q0 are degrees (prismatic ones metres)")
+    p.add_argument("--dt", type=positive, required=True, help="sample time (s), > 0")
+    none = "required" if limits_required else "default none"
+    p.add_argument("--qdot-max", type=positive, default=None, required=limits_required,
+                   help=f"joint speed limit (rad/s or m/s), > 0; {none}")
+    p.add_argument("--qddot-max", type=positive, default=None, required=limits_required,
+                   help=f"joint acceleration limit (rad/s^2 or m/s^2), > 0; {none}")
+    p.add_argument("--ee", default=0,
+                   help="the end-effector that follows the poses: index or name (trees); "
+                        "default 0")
+    p.add_argument("--inverse", default="JPI",
+                   help="inverse of the error Jacobian: JPI (pseudo-inverse, default), DLS "
+                        "(constant damping) or DLS(ADF) (adaptive damping)")
+    p.add_argument("--damping", type=non_negative, default=0.01,
+                   help="damping factor lambda of DLS (start value of DLS(ADF)), >= 0; "
+                        "default 0.01")
+    p.add_argument("--joint-map", default="none",
+                   help="joint-space map: none (default) or VJM(TM) (trigonometric virtual "
+                        "joints)")
+    p.add_argument("--objective", default=None,
+                   help="null-space objective of a redundant arm: zghal or midrange; default "
+                        "none")
+    p.add_argument("--metric", default="DiCaCo+AxInPr(ijk)",
+                   help="pose-error metric key (default DiCaCo+AxInPr(ijk))")
+    p.add_argument("--gain", type=positive, default=None,
+                   help="error gain k of the first-order law (1/s), > 0; default 1/dt")
+    p.add_argument("--order", type=int, choices=(1, 2), default=1,
+                   help="control law: 1 first order (eq. 3.59, default), 2 second order "
+                        "(eq. 3.68)")
+    p.add_argument("--chunk", type=int_at_least(1), default=256,
+                   help="trajectories per compiled call, an integer >= 1 (default 256)")
+    p.add_argument("--out", required=True, metavar="FILE",
+                   help="output file, .csv or .npz (layouts below); checked before any work")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress lines on stderr")
 
 
 def add_control_parsers(subparsers) -> None:
-    t = subparsers.add_parser("track", help="follow an end-effector path (trajectory projection)")
+    raw = argparse.RawDescriptionHelpFormatter
+    t = subparsers.add_parser(
+        "track", help="follow an end-effector path (trajectory projection)",
+        description="Follow an end-effector path sampled every --dt seconds from the start\n"
+                    "joints --q0 (jaxik.control.track). The joint speeds written are the rates\n"
+                    "a controller sends at each sample, within --qdot-max.",
+        epilog=_PATHS + "\n" + _OUTPUT, formatter_class=raw)
     _common(t)
-    t.add_argument("--poses", required=True, metavar="FILE", help="the path (see module help)")
+    t.add_argument("--poses", required=True, metavar="FILE",
+                   help="the end-effector path: a .csv/.txt file with one pose per line (16 "
+                        "values, row-major 4x4, or 7: x,y,z,qw,qx,qy,qz) or a .npy/.npz array "
+                        "(S, 4, 4), (S, 16), (S, 7) or a batch (B, S, 4, 4); layouts below")
     t.add_argument("--relative", choices=("no", "base", "tool"), default="no",
                    help="path relative to the start pose: offsets in base axes, or in the "
                         "start end-effector frame (default: absolute poses)")
-    t.set_defaults(func=run_track)
-    g = subparsers.add_parser("generate", help="feasible joint trajectory to a goal pose")
-    _common(g)
+    t.set_defaults(func=run_track, parser=t, flags=FLAGS)
+    g = subparsers.add_parser(
+        "generate", help="feasible joint trajectory to a goal pose",
+        description="A joint trajectory from --q0 (at rest) to a goal pose within --qdot-max\n"
+                    "and --qddot-max (jaxik.control.generate).",
+        epilog=_OUTPUT, formatter_class=raw)
+    _common(g, limits_required=True)
     src = g.add_mutually_exclusive_group(required=True)
     src.add_argument("--target", help="goal pose: x,y,z,qw,qx,qy,qz or 16 row-major values")
-    src.add_argument("--targets", metavar="FILE", help="a batch of goal poses (as jaxik solve)")
-    g.add_argument("--max-duration", type=_positive_float, default=10.0,
-                   help="samples cover this time (s)")
-    g.set_defaults(func=run_generate)
+    src.add_argument("--targets", metavar="FILE",
+                     help="a batch of goal poses, one trajectory each (files as for jaxik "
+                          "solve --targets)")
+    g.add_argument("--max-duration", type=positive, default=10.0,
+                   help="the samples cover this time (s), > 0; default 10")
+    g.set_defaults(func=run_generate, parser=g, flags=dict(FLAGS, T_target="--target"))
 
 
 def _q0(args, chain):
+    """``--q0`` as joint values (``--deg``: revolute ones in degrees), checked against the
+    joint limits (:func:`jaxik.control.api.check_start`)."""
+    from ..control.api import check_start
+
     if args.q0 is None:
-        return chain.midrange()
-    text = args.q0.strip()
-    if text and text[0].isalpha():
-        from ..robots import posture
-        try:
-            return posture(chain.name, text)
-        except ValueError as exc:
-            raise SystemExit(f"error: --q0: {exc}") from None
+        q = chain.midrange()
+    else:
+        text = args.q0.strip()
+        if text and text[0].isalpha():
+            from ..robots import posture
+            try:
+                q = posture(chain.name, text)
+            except ValueError as exc:
+                raise ValueError(f"--q0: {exc}") from None
+        else:
+            try:
+                q = np.asarray([float(v) for v in text.replace(",", " ").split()])
+            except ValueError:
+                raise ValueError(f"--q0 must be {chain.dof} numbers or a posture name, got "
+                                 f"{args.q0!r}") from None
+            if q.shape != (chain.dof,):
+                raise ValueError(f"--q0 has {q.size} values, robot {chain.name!r} has "
+                                 f"{chain.dof} joints ({', '.join(chain.active_joint_names)})")
+            if args.deg:
+                rev = np.array([k == "revolute" for k in chain.active_kinds])
+                q = np.where(rev, np.radians(q), q)
+    return np.asarray(check_start(chain, q, "--q0"))
+
+
+def _ee(args, chain):
     try:
-        vals = np.asarray([float(v) for v in text.replace(",", " ").split()])
-    except ValueError:
-        raise SystemExit(f"error: --q0 must be {chain.dof} numbers or a posture name, got "
-                         f"{args.q0!r}") from None
-    if vals.shape != (chain.dof,):
-        raise SystemExit(f"error: --q0 has {vals.size} values, robot {chain.name!r} has "
-                         f"{chain.dof} joints")
-    return np.radians(vals) if args.deg else vals
+        return chain.ee_index(args.ee)
+    except ValueError as exc:
+        raise ValueError(f"--ee: {exc}") from None
 
 
 def _config(args):
     from ..control import ControlConfig
+    from .usage import flag_message
     try:
         return ControlConfig(metric=args.metric, inverse=args.inverse, joint_map=args.joint_map,
                              objective=args.objective, gain=args.gain, damping=args.damping)
     except ValueError as exc:
-        raise SystemExit(f"error: {exc}") from None
+        raise ValueError(flag_message(exc, FLAGS, default="--metric")) from None
+
+
+def _checked(T, flag):
+    """Poses checked as the library checks them, the first bad one named by its 0-based row
+    (or path and sample of a batch)."""
+    from ..solvers.inputs import check_targets
+    try:
+        check_targets(T, flag)
+    except ValueError as exc:
+        raise ValueError(zero_based(str(exc))) from None
+    return T
 
 
 def _read_paths(path):
     from .targets import np_load, load_targets, quat_to_matrix
     low = str(path).lower()
     try:
+        if os.path.isdir(path):
+            raise ValueError(f"{path}: is a directory, not a file of poses")
         if low.endswith((".npy", ".npz")):
             z = np_load(path)
             if hasattr(z, "files"):
@@ -126,10 +219,15 @@ def _read_paths(path):
             if A.shape[-2:] != (4, 4) or A.ndim not in (3, 4):
                 raise ValueError(f"{path}: expected (S, 4, 4) or (B, S, 4, 4) poses, got "
                                  f"{A.shape}")
-            return A
-        return load_targets(path)
-    except (ValueError, OSError) as exc:
-        raise SystemExit(f"error: --poses: {exc}") from None
+        else:
+            A = load_targets(path)
+    except ValueError as exc:
+        raise ValueError(f"--poses: {zero_based(str(exc), shift=1)}") from None
+    except OSError as exc:
+        raise ValueError(f"--poses: {exc}") from None
+    if A.shape[-3] < 2:
+        raise ValueError(f"--poses {path}: a path needs at least 2 samples, got {A.shape[-3]}")
+    return _checked(A, "--poses")
 
 
 def _chunks(n, size):
@@ -178,20 +276,20 @@ def run_track(args) -> int:
     import jax
     jax.config.update("jax_enable_x64", True)
     from ..control import track
+    from .solve import check_out_path
+    check_out_path(args.out, (".csv", ".npz"))
     chain = load_model(args)
     P = _read_paths(args.poses)
     q0 = _q0(args, chain)
+    ee = _ee(args, chain)
     cfg = _config(args)
     rel = {"no": False, "base": "base", "tool": "tool"}[args.relative]
     batch = P.reshape((-1,) + P.shape[-3:])
     trs, t0 = [], time.perf_counter()
     for a, b in _chunks(len(batch), args.chunk):
-        try:
-            tr = track(chain, batch[a:b] if P.ndim == 4 else batch[0], q0, dt=args.dt,
-                       config=cfg, qdot_max=args.qdot_max, qddot_max=args.qddot_max,
-                       relative=rel, order=args.order)
-        except ValueError as exc:
-            raise SystemExit(f"error: {exc}") from None
+        tr = track(chain, batch[a:b] if P.ndim == 4 else batch[0], q0, dt=args.dt,
+                   config=cfg, qdot_max=args.qdot_max, qddot_max=args.qddot_max,
+                   relative=rel, order=args.order, ee=ee)
         trs.append(jax.tree_util.tree_map(np.asarray, tr))
         _progress(args, b, len(batch), t0)
     tr = _write(args.out, trs, chain)
@@ -199,43 +297,44 @@ def run_track(args) -> int:
     return 0 if bool(np.all(np.asarray(tr.success))) else 1
 
 
+def _goal(text):
+    """``--target`` as a 4x4 pose."""
+    from .targets import quat_to_matrix
+    try:
+        vals = np.asarray([float(v) for v in text.replace(",", " ").split()])
+    except ValueError:
+        raise ValueError(f"--target must be 7 or 16 numbers, got {text!r}") from None
+    if vals.size == 7:
+        if not np.all(np.isfinite(vals)) or not np.linalg.norm(vals[3:]) >= 1e-9:
+            raise ValueError(f"--target must hold a position and a unit quaternion (x,y,z,qw,"
+                             f"qx,qy,qz, finite, the quaternion not zero), got {text!r}")
+        return quat_to_matrix(vals[None])[0]
+    if vals.size == 16:
+        return vals.reshape(4, 4)
+    raise ValueError(f"--target must be 7 or 16 numbers, got {vals.size}")
+
+
 def run_generate(args) -> int:
     import jax
     jax.config.update("jax_enable_x64", True)
     from ..control import generate
-    from .targets import load_targets, quat_to_matrix
+    from .solve import check_out_path, read_targets
+    check_out_path(args.out, (".csv", ".npz"))
     chain = load_model(args)
     if args.target is not None:
-        try:
-            vals = np.asarray([float(v) for v in args.target.replace(",", " ").split()])
-        except ValueError:
-            raise SystemExit(f"error: --target must be 7 or 16 numbers, got {args.target!r}") from None
-        if vals.size == 7:
-            T = quat_to_matrix(vals[None])[0]
-        elif vals.size == 16:
-            T = vals.reshape(4, 4)
-        else:
-            raise SystemExit(f"error: --target must be 7 or 16 numbers, got {vals.size}")
-        batch, single = T[None], True
+        batch, single = _checked(_goal(args.target), "--target")[None], True
     else:
-        try:
-            batch, single = load_targets(args.targets), False
-        except (ValueError, OSError) as exc:
-            raise SystemExit(f"error: --targets: {exc}") from None
-    if args.qdot_max is None or args.qddot_max is None:
-        raise SystemExit("error: generate needs --qdot-max and --qddot-max")
+        batch, single = read_targets(args.targets), False
     q0 = _q0(args, chain)
+    ee = _ee(args, chain)
     cfg = _config(args)
     from ..control import GENERATE_CONFIG
     cfg = cfg.replace(pos_tol=GENERATE_CONFIG.pos_tol, rot_tol=GENERATE_CONFIG.rot_tol)
     trs, t0 = [], time.perf_counter()
     for a, b in _chunks(len(batch), args.chunk):
-        try:
-            tr = generate(chain, batch[0] if single else batch[a:b], q0, dt=args.dt,
-                          qdot_max=args.qdot_max, qddot_max=args.qddot_max, config=cfg,
-                          order=args.order, max_duration=args.max_duration)
-        except ValueError as exc:
-            raise SystemExit(f"error: {exc}") from None
+        tr = generate(chain, batch[0] if single else batch[a:b], q0, dt=args.dt,
+                      qdot_max=args.qdot_max, qddot_max=args.qddot_max, config=cfg,
+                      order=args.order, max_duration=args.max_duration, ee=ee)
         trs.append(jax.tree_util.tree_map(np.asarray, tr))
         _progress(args, b, len(batch), t0)
     tr = _write(args.out, trs, chain)

@@ -1,5 +1,6 @@
 """The robot-model options shared by the subcommands: ``--robot NAME`` or ``--urdf FILE``
-(with ``--base-link`` / ``--tip-link``)."""
+(with ``--base-link`` / ``--tip-link``). A model that cannot be loaded is a ``ValueError``
+naming the flag (the command line turns it into a usage error, :mod:`jaxik.cli.usage`)."""
 
 from __future__ import annotations
 
@@ -20,15 +21,25 @@ def add_model_args(p: argparse.ArgumentParser) -> None:
 
 
 def load_model(args):
-    """The :class:`jaxik.Chain` the options name; ``SystemExit`` with a message otherwise."""
+    """The :class:`jaxik.Chain` the options name; a ``ValueError`` naming the flag otherwise
+    (``--robot``, ``--urdf``, ``--base-link``, ``--tip-link``)."""
     from ..chain import Chain
     from ..robots import load_robot
 
     if args.urdf is None and (args.base_link is not None or args.tip_link is not None):
-        raise SystemExit("error: --base-link and --tip-link need --urdf FILE")
+        raise ValueError("--base-link and --tip-link need --urdf FILE")
+    if args.urdf is None:
+        try:
+            return load_robot(args.robot)
+        except ValueError as exc:
+            raise ValueError(f"--robot: {exc}") from None
     try:
-        if args.urdf is not None:
-            return Chain.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link)
-        return load_robot(args.robot)
+        return Chain.from_urdf(args.urdf, base_link=args.base_link, tip_link=args.tip_link)
     except ValueError as exc:
-        raise SystemExit(f"error: {exc}") from None
+        msg = str(exc)
+        flag = "--urdf"
+        if msg.startswith("unknown tip_link") or msg.startswith("tip_link"):
+            flag = "--tip-link"
+        elif msg.startswith("unknown base_link") or msg.startswith("base_link"):
+            flag = "--base-link"
+        raise ValueError(f"{flag}: {msg}") from None

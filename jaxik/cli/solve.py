@@ -8,7 +8,9 @@
         --coordinator host0:1234 --num-processes 4 --process-id 0
 
 Every option is checked before any work: a bad ``--out`` (unknown extension, missing or
-unwritable directory) or ``--chunk`` (not a positive integer) is refused at once.
+unwritable directory) or ``--chunk`` (not a positive integer) is refused at once, with a
+usage error naming the flag (exit status 2). Target rows in messages are counted from 0, as
+the ``target`` column of the output.
 """
 
 from __future__ import annotations
@@ -23,22 +25,13 @@ import numpy as np
 
 from .model import add_model_args, load_model
 from .targets import FORMATS, load_targets
+from .usage import int_at_least, zero_based
 
-__all__ = ["add_solve_parser", "run_solve", "check_out_path"]
+__all__ = ["add_solve_parser", "run_solve", "check_out_path", "read_targets", "FLAGS"]
 
-
-def _int_at_least(lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except (TypeError, ValueError):
-            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {lo}, got {text!r}")
-        return v
-
-    parse.__name__ = f"integer >= {lo}"
-    return parse
+#: library argument -> flag, for the messages of the library's own checks
+FLAGS = {"T_target": "--targets", "config": "--config", "seeds": "--seeds",
+         "chunk_size": "--chunk", "seed": "--seed", "max_iters": "--mni"}
 
 
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
@@ -48,11 +41,11 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
         epilog=FORMATS, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_model_args(p)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--random", type=_int_at_least(1), metavar="N",
+    src.add_argument("--random", type=int_at_least(1), metavar="N",
                      help="N targets from FK of random in-limit configurations")
     src.add_argument("--targets", metavar="FILE",
                      help="CSV / TXT / NPZ / NPY file of target poses (layouts below)")
-    p.add_argument("--seed", type=_int_at_least(0), default=0,
+    p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="seed of --random and of random restarts (default 0)")
     p.add_argument("--out", metavar="FILE",
                    help="write solutions (.csv, .npz or .parquet, layouts below); --targets with "
@@ -60,11 +53,13 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--config", default=None,
                    help='thesis-style key, e.g. "DLS(ADF)-VJM(TM)-AxInPr(ijk)-MNI60" or "THESIS" '
                         '(default: jaxik.DEFAULT_CONFIG, 1e-6 m / 1e-6 rad with restarts)')
-    p.add_argument("--mni", type=_int_at_least(1), default=None,
+    p.add_argument("--mni", type=int_at_least(1), default=None,
                    help="maximum number of iterations (of each trial with the default config)")
     p.add_argument("--strict", action="store_true",
-                   help="strict success: position <= 1e-6 m and rotation <= 1e-6 rad")
-    p.add_argument("--restarts", type=_int_at_least(0), default=0,
+                   help="deprecated, changes nothing with the default config (which already "
+                        "judges success at 1e-6 m / 1e-6 rad, geodesic); with --config it "
+                        "still sets that criterion: add the STRICT token to the key instead")
+    p.add_argument("--restarts", type=int_at_least(0), default=0,
                    help="random restarts for unsuccessful targets (default config: trials after "
                         "the first, default 127)")
     p.add_argument("--seeds", metavar="STRATEGY", default=None,
@@ -73,7 +68,7 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                         '(later stages only for targets still unsolved), e.g. '
                         '"kdtree:1,parallel:8,kdtree:10:parallel,parallel:32" (default: '
                         '"restart:128" with the default config, one start with --config)')
-    p.add_argument("--chunk", type=_int_at_least(1), default=None,
+    p.add_argument("--chunk", type=int_at_least(1), default=None,
                    help="targets per compiled call (a positive integer; default 8192 with the "
                         "default config, 4096 otherwise); in a stream (.parquet --out) the "
                         "targets read, solved and written at a time (default 65536)")
@@ -87,27 +82,28 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--coordinator", metavar="HOST:PORT", default=None,
                    help="with --distributed: address of process 0 (default: "
                         "JAXIK_COORDINATOR / JAX_COORDINATOR_ADDRESS or the cluster's)")
-    p.add_argument("--num-processes", type=_int_at_least(1), default=None, metavar="P",
+    p.add_argument("--num-processes", type=int_at_least(1), default=None, metavar="P",
                    help="with --distributed: number of processes")
-    p.add_argument("--process-id", type=_int_at_least(0), default=None, metavar="I",
+    p.add_argument("--process-id", type=int_at_least(0), default=None, metavar="I",
                    help="with --distributed: this process's id, 0 .. P-1")
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--no-warm", action="store_true",
                    help="solve once (the time then includes compilation); by default the "
                         "targets are solved a second time to report warm solves/s")
-    p.set_defaults(func=run_solve)
+    p.set_defaults(func=run_solve, parser=p, flags=FLAGS)
     return p
 
 
-def check_out_path(path: str) -> str:
-    """Refuse an output path that cannot be written (``ValueError``), before any work."""
+def check_out_path(path: str, kinds=(".csv", ".npz", ".parquet")) -> str:
+    """Refuse an output path that cannot be written (``ValueError`` naming ``--out``), before
+    any work; ``kinds``: the file name endings accepted."""
     if os.path.isdir(path):
         raise ValueError(f"--out {path}: is a directory")
     low = path.lower()
-    if not (low.endswith(".csv") or low.endswith(".npz") or low.endswith(".parquet")):
-        raise ValueError(f"--out {path}: unknown file type (use a .csv, .npz or .parquet file "
-                         f"name)")
+    if not low.endswith(tuple(kinds)):
+        names = ", ".join(kinds[:-1]) + f" or {kinds[-1]}" if len(kinds) > 1 else kinds[0]
+        raise ValueError(f"--out {path}: unknown file type (use a {names} file name)")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f"--out {path}: directory {folder} does not exist")
@@ -152,38 +148,39 @@ def run_solve(args) -> int:
     import jaxik
 
     streaming = bool(args.out and args.targets and args.out.lower().endswith(".parquet"))
-    try:
-        if (args.resume or args.distributed) and not streaming:
-            raise ValueError(f"{'--resume' if args.resume else '--distributed'} needs a stream: "
-                             f"--targets FILE and --out FILE.parquet")
-        if not args.distributed and (args.coordinator or args.num_processes is not None or
-                                     args.process_id is not None):
-            raise ValueError("--coordinator, --num-processes and --process-id need "
-                             "--distributed")
-        if args.out:
-            check_out_path(args.out)
-        if streaming:
-            return _run_stream(args)
-        chain = load_model(args)
-        dtype = np.float32 if args.float32 else np.float64
-        if args.random is not None:
-            q = chain.random_q(args.random, seed=args.seed)
-            T = np.asarray(fk(chain, jnp.asarray(q, dtype)))
-        else:
-            T = load_targets(args.targets).astype(dtype)
-        cfg, seeds, extra, default = _solve_options(args)
+    if (args.resume or args.distributed) and not streaming:
+        raise ValueError(f"{'--resume' if args.resume else '--distributed'} needs a stream: "
+                         f"--targets FILE and --out FILE.parquet")
+    if not args.distributed and (args.coordinator or args.num_processes is not None or
+                                 args.process_id is not None):
+        raise ValueError("--coordinator, --num-processes and --process-id need "
+                         "--distributed")
+    if args.strict:
+        print("jaxik solve: --strict is deprecated: the default config already judges success "
+              "at 1e-6 m / 1e-6 rad (geodesic); with --config add STRICT to the key",
+              file=sys.stderr)
+    if args.out:
+        check_out_path(args.out)
+    if streaming:
+        return _run_stream(args)
+    chain = load_model(args)
+    dtype = np.float32 if args.float32 else np.float64
+    if args.random is not None:
+        q = chain.random_q(args.random, seed=args.seed)
+        T = np.asarray(fk(chain, jnp.asarray(q, dtype)))
+    else:
+        T = read_targets(args.targets).astype(dtype)
+    cfg, seeds, extra, default = _solve_options(args)
 
-        def run():
-            t0 = time.perf_counter()
-            r = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
-                                  progress=not args.quiet, seeds=seeds, **extra)
-            jax.block_until_ready(r)
-            return r, time.perf_counter() - t0
+    def run():
+        t0 = time.perf_counter()
+        r = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
+                              progress=not args.quiet, seeds=seeds, **extra)
+        jax.block_until_ready(r)
+        return r, time.perf_counter() - t0
 
-        raw, dt_first = run()
-        dt_warm = None if args.no_warm else run()[1]
-    except ValueError as exc:
-        raise SystemExit(f"error: {exc}") from None
+    raw, dt_first = run()
+    dt_warm = None if args.no_warm else run()[1]
     res = raw
     df = res.to_dataframe(joint_names=chain.active_joint_names)
     n = len(T)
@@ -191,7 +188,6 @@ def run_solve(args) -> int:
     name = "default (jaxik.DEFAULT_CONFIG)" if default else cfg.name
     shown = seeds or (jaxik.DEFAULT_SEEDS if default else None)
     print(f"robot {chain.name} ({chain.dof} dof), {n} targets, config {name}"
-          f"{' (strict)' if args.strict else ''}"
           f"{f', seeds {shown}' if shown else ''}, success at "
           f"{float(np.asarray(cfg.pos_tol)):.3g} m / {float(np.asarray(cfg.rot_tol)):.3g} rad "
           f"({cfg.criterion} criterion)")
@@ -213,9 +209,26 @@ def run_solve(args) -> int:
         try:
             _write(args.out, chain, res, T)
         except (ValueError, OSError) as exc:
-            raise SystemExit(f"error: {exc}") from None
+            raise SystemExit(f"error: cannot write --out {args.out}: {exc}") from None
         print(f"wrote {args.out}")
     return 0
+
+
+def read_targets(path: str) -> np.ndarray:
+    """``--targets FILE`` as poses ``(N, 4, 4)``, checked as :func:`jaxik.solve` checks its
+    targets (rigid transforms up to 1e-4); a ``ValueError`` naming ``--targets`` and the first
+    bad row (0-based, the ``target`` column of the output) otherwise."""
+    from ..solvers.inputs import check_targets
+
+    try:
+        T = load_targets(path)
+    except ValueError as exc:
+        raise ValueError(f"--targets {exc}") from None
+    try:
+        check_targets(T, "--targets")
+    except ValueError as exc:
+        raise ValueError(zero_based(str(exc))) from None
+    return T
 
 
 def _process_out(path: str, index: int, count: int) -> str:
@@ -233,11 +246,17 @@ def _solve_options(args):
     over = {}
     if args.mni is not None:
         over["max_iters"] = args.mni
-    if args.strict:
-        over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
     default = args.config is None
-    cfg = jaxik.DEFAULT_CONFIG.replace(**over) if default else make_config(args.config, **over)
-    if default and args.float32 and not args.strict:
+    if args.strict and not default:  # deprecated; the default config is already strict
+        over.update(criterion="geodesic", pos_tol=1e-6, rot_tol=1e-6)
+    try:
+        cfg = jaxik.DEFAULT_CONFIG.replace(**over) if default else make_config(args.config,
+                                                                                **over)
+    except ValueError as exc:
+        if default:
+            raise
+        raise ValueError(f"--config {args.config}: {exc}") from None
+    if default and args.float32:
         from ..solvers.lm import FLOAT32_TOLERANCES
         cfg = cfg.replace(pos_tol=FLOAT32_TOLERANCES[0], rot_tol=FLOAT32_TOLERANCES[1])
     seeds, extra = args.seeds, {}
@@ -266,8 +285,11 @@ def _run_stream(args) -> int:
     chain = load_model(args)
     cfg, seeds, extra, default = _solve_options(args)
     chunk = args.chunk or stream.STREAM_CHUNK
-    with stream.open_targets(args.targets) as r:
-        n = len(r)
+    try:
+        with stream.open_targets(args.targets) as r:
+            n = len(r)
+    except ValueError as exc:
+        raise ValueError(f"--targets {zero_based(str(exc), shift=1)}") from None
     share = distributed.process_share(n, chunk, index=index, count=count)
     out = _process_out(args.out, index, count)
     if count > 1:
@@ -284,6 +306,11 @@ def _run_stream(args) -> int:
             progress=not args.quiet, share=share,
             dtype=np.float32 if args.float32 else np.float64, config=cfg, seed=args.seed,
             seeds=seeds, **extra)
+    except ValueError as exc:
+        msg = str(exc)
+        if msg.startswith(str(args.targets)):  # a bad row of the file (the reader counts from 1)
+            raise ValueError(f"--targets {zero_based(msg, shift=1)}") from None
+        raise
     except KeyboardInterrupt:
         done = len(stream.part_paths(out))
         print(f"\ninterrupted: {done} finished chunk(s) kept in {out}.parts; run the same "

@@ -8,9 +8,12 @@ chunk by chunk through :func:`jaxik.stream.open_targets`.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..stream.readers import quat_to_matrix, rows_to_poses
+from .usage import zero_based
 
 __all__ = ["FORMATS", "load_targets", "quat_to_matrix"]
 
@@ -55,8 +58,8 @@ def _read_csv(path: str) -> np.ndarray:
         try:
             rows.append([float(v) for v in ln.replace(";", ",").split(",")])
         except ValueError:
-            raise ValueError(f"{path}: line {lineno} is not a row of numbers: "
-                             f"{ln[:60]!r}") from None
+            raise ValueError(f"{path}: line {lineno}, row {len(rows)} (0-based), is not a row "
+                             f"of numbers: {ln[:60]!r}") from None
     if not rows:
         raise ValueError(f"{path}: no target rows")
     widths = sorted({len(r) for r in rows})
@@ -76,8 +79,12 @@ def np_load(path: str):
 
 def load_targets(path: str) -> np.ndarray:
     """Read target poses ``(N, 4, 4)`` (float64) from a CSV / NPZ / NPY / parquet file (see
-    :data:`FORMATS`); a malformed file is a ``ValueError`` naming the file and the row."""
+    :data:`FORMATS`); a malformed file is a ``ValueError`` naming the file and the row,
+    counted from 0 as the rows of the array (and the ``target`` column of ``jaxik solve``'s
+    output) are; a CSV line number is the file's own (from 1)."""
     low = str(path).lower()
+    if os.path.isdir(path):
+        raise ValueError(f"{path}: is a directory, not a file of poses")
     try:
         if low.endswith(".npz"):
             z = np_load(path)
@@ -96,11 +103,17 @@ def load_targets(path: str) -> np.ndarray:
         elif low.endswith(".parquet") or low.endswith(".pq"):
             from ..stream import open_targets
 
-            with open_targets(path) as r:
-                return r.read(0, len(r))
+            try:
+                with open_targets(path) as r:
+                    return r.read(0, len(r))
+            except ValueError as exc:  # the reader counts rows from 1
+                raise ValueError(zero_based(str(exc), shift=1)) from None
         else:
             raise ValueError(f"{path}: unknown file type (use .csv, .txt, .npz, .npy or "
                              f".parquet)")
     except (OSError, UnicodeDecodeError, EOFError) as exc:
         raise ValueError(f"cannot read {path}: {exc}") from None
-    return rows_to_poses(np.asarray(A), str(path))
+    try:
+        return rows_to_poses(np.asarray(A), str(path))
+    except ValueError as exc:  # rows_to_poses counts rows from 1
+        raise ValueError(zero_based(str(exc), shift=1)) from None

@@ -21,14 +21,20 @@ import numpy as np
 
 from ..chain import Chain
 from ..kinematics import check_q, ee_pose_lane
+from ..solvers.inputs import check_targets, is_concrete, sanitize_targets
 from ..solvers.residual import pose_errors
 from . import law, spline
 from .config import ControlConfig
 from .trajectory import Trajectory, TrajectoryStatus
 
-__all__ = ["track", "generate", "RELATIVE"]
+__all__ = ["track", "generate", "check_start", "RELATIVE", "Q0_LIMIT_TOL"]
 
 RELATIVE = (False, True, "base", "tool")
+
+#: how far (rad for revolute, m for prismatic joints) a start configuration may lie outside a
+#: joint limit, as a reading rounded when it was written down does: such a joint is moved onto
+#: its limit; a start farther out is refused (an arm cannot be there)
+Q0_LIMIT_TOL = 1e-3
 
 #: default of :func:`generate`: arrival within 0.1 mm and 1 mrad
 GENERATE_CONFIG = ControlConfig(pos_tol=1e-4, rot_tol=1e-3)
@@ -63,18 +69,66 @@ def _config(config, default):
 
 
 def _poses(poses, name, min_samples=0):
-    P = jnp.asarray(poses)
-    if not jnp.issubdtype(P.dtype, jnp.floating):
-        P = P.astype(jnp.result_type(float))
-    if P.ndim < 2 + (min_samples > 0) or P.shape[-2:] != (4, 4):
+    """Target poses checked as :func:`jaxik.solve` checks its targets
+    (:func:`~jaxik.solvers.inputs.check_targets`: shape, real numbers and, when concrete,
+    finite rigid transforms: an orthonormal right-handed rotation block within
+    :data:`~jaxik.solvers.inputs.ORTHONORMAL_TOL` and last row ``(0, 0, 0, 1)``, else a
+    ValueError naming ``name`` and the first bad sample). The compiled cores then clean them
+    with :func:`~jaxik.solvers.inputs.sanitize_targets` (the nearest rotation, an exact last
+    row; under a caller's ``jit`` a bad pose becomes NaN, and the arm holds still there), on
+    the device, where it costs little next to the host's numpy for a large batch."""
+    P = check_targets(poses, name)
+    if P.ndim < 2 + (min_samples > 0):
         want = "(..., S, 4, 4)" if min_samples else "(..., 4, 4)"
         raise ValueError(f"{name} must have shape {want}, got shape {tuple(P.shape)}")
     if min_samples and P.shape[-3] < min_samples:
         raise ValueError(f"{name} needs at least {min_samples} samples along axis -3, got "
                          f"{P.shape[-3]}")
-    if not _is_tracer(P) and not np.all(np.isfinite(np.asarray(P))):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return P
+    return jnp.asarray(P)
+
+
+def check_start(chain: Chain, q0, name: str = "q0"):
+    """A start configuration ``q0 (..., dof)`` of :func:`track` / :func:`generate`, checked:
+    shape and finite values (:func:`jaxik.kinematics.check_q`), and every limited joint
+    within its limits. The controller starts from where the arm is, and an arm is never
+    outside its joint limits: a joint more than :data:`Q0_LIMIT_TOL` outside raises a
+    ValueError naming ``name``, the joint and its limits; one within that tolerance (a
+    rounded reading) is moved onto the limit. Values traced under a caller's ``jit`` cannot
+    be checked and are clipped into the limits. Returns ``q0`` as a jax array."""
+    q0 = check_q(chain, q0, name)
+    lim = np.asarray(chain.limited, bool)
+    if not lim.any():
+        return q0
+    if is_concrete(q0, chain.lower, chain.upper):
+        q = np.asarray(q0, np.float64)
+        lo = np.where(lim, np.asarray(chain.lower, np.float64), -np.inf)
+        hi = np.where(lim, np.asarray(chain.upper, np.float64), np.inf)
+        excess = np.maximum(lo - q, q - hi)
+        bad = excess > Q0_LIMIT_TOL
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0])
+            j = idx[-1]
+            where = f" (start {idx[:-1]} of the batch)" if len(idx) > 1 else ""
+            raise ValueError(
+                f"{name} is outside the joint limits of chain {chain.name!r}{where}: joint "
+                f"{chain.active_joint_names[j]!r} (index {j}) is {q[idx]:.6g}, its limits are "
+                f"[{lo[j]:.6g}, {hi[j]:.6g}] ({excess[idx]:.3g} outside; up to "
+                f"{Q0_LIMIT_TOL:g} is accepted and moved onto the limit). The trajectory "
+                f"starts from the arm's current configuration, which is within its limits")
+        if not np.any(excess > 0):
+            return q0
+    lo = jnp.asarray(chain.lower).astype(q0.dtype)
+    hi = jnp.asarray(chain.upper).astype(q0.dtype)
+    return jnp.where(jnp.asarray(lim), jnp.clip(q0, lo, hi), q0)
+
+
+def _ee(chain, ee):
+    """An end-effector given by index or name (:meth:`jaxik.Chain.ee_index`, the lookup of
+    :func:`jaxik.fk`) as its index; a ValueError naming ``ee`` otherwise."""
+    try:
+        return chain.ee_index(ee)
+    except ValueError as exc:
+        raise ValueError(f"ee: {exc}") from None
 
 
 def _relative(relative):
@@ -154,9 +208,9 @@ def _run(lane, cfg, q0, order, T_now, T_next, T_dot, T_ddot):
     return qs, locked
 
 
-def _errors(chain, qs, Ys):
+def _errors(chain, qs, Ys, ee):
     sg = jax.lax.stop_gradient
-    T = jax.vmap(lambda x: ee_pose_lane(chain, x, 0))(sg(qs))
+    T = jax.vmap(lambda x: ee_pose_lane(chain, x, ee))(sg(qs))
     return pose_errors(T, sg(Ys))
 
 
@@ -168,33 +222,45 @@ def _status(success_path, in_limits, locked, reached=None):
     return jnp.where(in_limits, code, TrajectoryStatus.OUT_OF_LIMITS).astype(jnp.int32)
 
 
-@partial(jax.jit, static_argnames=("mode", "order", "parts"))
-def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts):
+def _commanded_rates(qs, dt, vmax):
+    """What a rate controller sends along the samples ``qs (S, dof)`` taken every ``dt``:
+    ``qdot[k] = (q[k+1] - q[k]) / dt``, the joint rate held from sample ``k`` to ``k + 1``
+    (the control law's step after the feasibility scaling, so within ``vmax``; clipped to it
+    against the last bit of rounding), zero at the last sample (the path ends, the arm stops),
+    and ``qddot[k] = (qdot[k] - qdot[k-1]) / dt`` the change of rate at sample ``k`` (from
+    rest before the first sample)."""
+    zero = jnp.zeros_like(qs[:1])
+    rate = jnp.concatenate([(qs[1:] - qs[:-1]) / dt, zero], 0)
+    rate = jnp.clip(rate, -vmax, vmax)
+    change = (rate - jnp.concatenate([zero, rate[:-1]], 0)) / dt
+    return rate, change
+
+
+@partial(jax.jit, static_argnames=("mode", "order", "parts", "ee"))
+def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts, ee):
     def one(Pi, qi):
-        lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype)
+        Pi, _ = sanitize_targets(Pi)
+        lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype, ee)
         if mode == "absolute":
             Y = Pi
         else:
-            Y = _apply_relative(mode, ee_pose_lane(chain, qi, 0), Pi)
+            Y = _apply_relative(mode, ee_pose_lane(chain, qi, ee), Pi)
         T_dot = (Y[1:] - Y[:-1]) / dt
         acc = (Y[2:] - 2.0 * Y[1:-1] + Y[:-2]) / (dt * dt)
         T_ddot = jnp.concatenate([jnp.zeros_like(Y[:1]), acc], 0)
         qs, locked = _run(lane, cfg, qi, order, Y[:-1], Y[1:], T_dot, T_ddot)
-        pe, re = _errors(chain, qs, Y)
-        v0 = (qs[1] - qs[0]) / dt
-        vN = (qs[-1] - qs[-2]) / dt
-        M = spline.moments(qs, dt, v0, vN)
-        vel = spline.knot_velocities(qs, M, dt)
+        pe, re = _errors(chain, qs, Y, ee)
+        vel, chg = _commanded_rates(qs, dt, lane.vmax)
         S = qs.shape[0]
         t = jnp.arange(S, dtype=qi.dtype) * dt
         ok_path = jnp.all(_within(parts, cfg, pe, re))
         in_lim = jnp.all(_in_limits(chain, qs))
         return Trajectory(
-            t=t, q=qs, qdot=vel, qddot=M, pos_err=pe, rot_err=re, locked=locked,
+            t=t, q=qs, qdot=vel, qddot=chg, pos_err=pe, rot_err=re, locked=locked,
             success=ok_path & in_lim, status=_status(ok_path, in_lim, locked),
             steps=jnp.asarray(S - 1, jnp.int32), duration=t[-1],
-            max_speed=spline.max_speed(qs, M, dt), max_acceleration=spline.max_acceleration(M),
-            joint_names=tuple(chain.active_joint_names))
+            max_speed=jnp.max(jnp.abs(vel), 0), max_acceleration=jnp.max(jnp.abs(chg), 0),
+            joint_names=tuple(chain.active_joint_names), interpolation="linear")
 
     return jax.vmap(one)(P, q0)
 
@@ -217,11 +283,17 @@ def _limits_arg(v, name, dtype):
 
 
 def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=None,
-          relative=False, order: int = 1) -> Trajectory:
+          relative=False, order: int = 1, ee=0) -> Trajectory:
     """Trajectory projection: follow the end-effector path ``poses`` from the joints ``q0``.
 
     * ``poses``: ``(S, 4, 4)`` or ``(..., S, 4, 4)`` targets sampled every ``dt`` seconds (a
-      batch of paths); ``q0``: ``(dof,)`` or ``(..., dof)``, broadcast against the batch.
+      batch of paths), checked as :func:`jaxik.solve` checks its targets: rigid transforms
+      (orthonormal, right-handed rotation blocks within 1e-4, re-orthonormalised; a reflected
+      or scaled sample raises a ValueError naming its index);
+    * ``q0``: ``(dof,)`` or ``(..., dof)``, broadcast against the batch: the arm's start,
+      within the joint limits (:func:`check_start`: up to :data:`Q0_LIMIT_TOL` outside is
+      moved onto the limit, farther raises a ValueError);
+    * ``ee``: the end-effector that follows the path, by index or name (as :func:`jaxik.fk`);
     * ``relative``: ``False`` (poses in the base frame; the first should be the current
       end-effector pose), ``True``/``'base'`` (thesis 1.3.2.3: the path is an offset from the
       start pose, ``p0 + p_k`` and ``R_k R0`` in base axes; the first sample should be the
@@ -235,13 +307,25 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
 
     A step that would increase the pose residual (the target left the workspace, a
     singularity) is rejected: the arm holds still (``Trajectory.locked``) and resumes when the
-    target comes back within reach. Never returns NaN for finite inputs."""
+    target comes back within reach. Never returns NaN for finite inputs.
+
+    The result reports what a rate controller sends: ``qdot[k]`` is the joint rate applied
+    from sample ``k`` to ``k + 1`` (the law's step after the feasibility scaling divided by
+    ``dt``, so within ``qdot_max``; zero at the last sample, where the path ends and the arm
+    stops), ``qddot[k]`` its change at sample ``k`` (within ``qddot_max``, except where a
+    step was rejected and at the final stop of a path that ends in motion, which the law does
+    not shape: end the path at rest for a smooth stop) and ``max_speed`` /
+    ``max_acceleration`` their maxima; between the samples the joints move on straight lines
+    at those rates (``Trajectory.sample``). The samples are not smoothed: a curve with a
+    continuous velocity through them can exceed the limit (at full speed into a reversal it
+    must)."""
     cfg = _config(config, ControlConfig())
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2, got {order!r}")
     mode = _relative(relative)
+    q0 = check_start(chain, q0, "q0")
+    ee = _ee(chain, ee)
     P = _poses(poses, "poses", min_samples=2)
-    q0 = check_q(chain, q0, "q0")
     _positive(dt, "dt", allow_none=False)
     dtype = jnp.result_type(P.dtype, q0.dtype)
     lead = _lead(P.shape[:-3], q0, chain)
@@ -252,19 +336,20 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
     tr = _track_core(chain, cfg, Pf, qf, jnp.asarray(dt, dtype),
                      _limits_arg(qdot_max, "qdot_max", dtype),
                      _limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order,
-                     parts=_judged_parts(cfg))
+                     parts=_judged_parts(cfg), ee=ee)
     return _unflatten(tr, lead)
 
 
-@partial(jax.jit, static_argnames=("order", "n_samples", "parts"))
-def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, parts):
+@partial(jax.jit, static_argnames=("order", "n_samples", "parts", "ee"))
+def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, parts, ee):
     def one(Ti, qi):
-        lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype)
+        Ti, _ = sanitize_targets(Ti)
+        lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype, ee)
         n = n_samples - 1
         Ys = jnp.broadcast_to(Ti, (n, 4, 4))
         zero = jnp.zeros_like(Ys)
         qs, locked = _run(lane, cfg, qi, order, Ys, Ys, zero, zero)
-        pe, re = _errors(chain, qs, jnp.broadcast_to(Ti, (n_samples, 4, 4)))
+        pe, re = _errors(chain, qs, jnp.broadcast_to(Ti, (n_samples, 4, 4)), ee)
         within = _within(parts, cfg, pe, re)
         reached = jnp.any(within)
         steps = jnp.where(reached, jnp.argmax(within), n).astype(jnp.int32)
@@ -276,13 +361,14 @@ def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, pa
         stretch = jnp.maximum(jnp.max(v_all / vmax), jnp.sqrt(jnp.max(a_all / amax)))
         f = jnp.maximum(1.0, jax.lax.stop_gradient(stretch))
         h = dt * f
-        vel = spline.knot_velocities(qs, M, dt) / f
+        # within the limits by the stretch; the clip removes the last bit of rounding
+        vel = jnp.clip(spline.knot_velocities(qs, M, dt) / f, -vmax, vmax)
         t = jnp.arange(n_samples, dtype=qi.dtype) * h
         in_lim = jnp.all(_in_limits(chain, qs))
         return Trajectory(
             t=t, q=qs, qdot=vel, qddot=M / (f * f), pos_err=pe, rot_err=re, locked=locked,
             success=reached & in_lim, status=_status(reached, in_lim, locked, reached),
-            steps=steps, duration=steps * h, max_speed=v_all / f,
+            steps=steps, duration=steps * h, max_speed=jnp.minimum(v_all / f, vmax),
             max_acceleration=a_all / (f * f), joint_names=tuple(chain.active_joint_names))
 
     return jax.vmap(one)(T, q0)
@@ -290,7 +376,7 @@ def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, pa
 
 def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None,
              order: int = 1, n_samples: int | None = None,
-             max_duration: float = 10.0, accel_fraction=0.5) -> Trajectory:
+             max_duration: float = 10.0, accel_fraction=0.5, ee=0) -> Trajectory:
     """Trajectory generation: a feasible joint trajectory from ``q0`` (at rest) to the goal
     pose ``T_target`` ``(4, 4)`` or ``(..., 4, 4)`` (thesis 1.3.3, law 3.55 for ``order=1``,
     3.69 for ``order=2``).
@@ -305,6 +391,9 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     generated with ``accel_fraction`` (default 0.5) of the limit, which leaves the stretch
     small; ``accel_fraction=1`` asks the samples for the full limit and stretches more.
 
+    ``T_target`` is checked as the poses of :func:`track`, ``q0`` by :func:`check_start`;
+    ``ee`` selects the end-effector by index or name.
+
     ``n_samples`` (static) fixes the number of samples (default ``max_duration / dt + 1``);
     ``Trajectory.steps`` is the first sample within the config's tolerance (default
     :data:`GENERATE_CONFIG`: 0.1 mm / 1 mrad) and ``Trajectory.duration`` its time; the samples
@@ -312,8 +401,9 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     cfg = _config(config, GENERATE_CONFIG)
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2, got {order!r}")
+    q0 = check_start(chain, q0, "q0")
+    ee = _ee(chain, ee)
     T = _poses(T_target, "T_target")
-    q0 = check_q(chain, q0, "q0")
     _positive(dt, "dt", allow_none=False)
     _positive(qdot_max, "qdot_max", allow_none=False)
     _positive(qddot_max, "qddot_max", allow_none=False)
@@ -332,5 +422,5 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     tr = _generate_core(chain, cfg, Tf, qf, jnp.asarray(dt, dtype),
                         jnp.asarray(qdot_max, dtype), jnp.asarray(qddot_max, dtype),
                         jnp.asarray(accel_fraction, dtype), order=order, n_samples=int(n_samples),
-                        parts=_judged_parts(cfg))
+                        parts=_judged_parts(cfg), ee=ee)
     return _unflatten(tr, lead)

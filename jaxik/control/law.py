@@ -48,6 +48,7 @@ class Lane(NamedTuple):
     dt: jnp.ndarray
     vmax: jnp.ndarray     # per-joint speed limit (inf: none)
     amax: jnp.ndarray     # per-joint acceleration limit (inf: none)
+    ee: int = 0           # the end-effector that follows the targets (static)
 
 
 class Carry(NamedTuple):
@@ -56,13 +57,13 @@ class Carry(NamedTuple):
     lam2: jnp.ndarray     # squared damping (DLS(ADF) state)
 
 
-def setup(chain, cfg, dt, qdot_max, qddot_max, dtype):
+def setup(chain, cfg, dt, qdot_max, qddot_max, dtype, ee: int = 0):
     jm = JointMap(cfg.joint_map, chain, dtype)
     n = chain.dof
     vmax = jnp.broadcast_to(jnp.asarray(jnp.inf if qdot_max is None else qdot_max, dtype), (n,))
     amax = jnp.broadcast_to(jnp.asarray(jnp.inf if qddot_max is None else qddot_max, dtype), (n,))
     return Lane(chain, resolve_metric(cfg.metric), jm, jm.lo, jm.hi, jm.mask,
-                jnp.asarray(dt, dtype), vmax, amax)
+                jnp.asarray(dt, dtype), vmax, amax, int(ee))
 
 
 def _lam2(cfg, carry, dtype):
@@ -146,7 +147,7 @@ def _accept(lane, cfg, carry, q_new, dq_new, T_next, e_stay):
     """Divergence lock: accept the step when its residual w.r.t. the next target does not
     exceed that of standing still (and everything is finite)."""
     sg = jax.lax.stop_gradient
-    e_new = lane.metric(ee_pose_lane(lane.chain, sg(q_new), 0), sg(T_next))
+    e_new = lane.metric(ee_pose_lane(lane.chain, sg(q_new), lane.ee), sg(T_next))
     n_new, n_old = dot(e_new, e_new), dot(e_stay, e_stay)
     tiny = (64 * jnp.finfo(q_new.dtype).eps) ** 2
     ok = jnp.isfinite(n_new) & jnp.all(jnp.isfinite(q_new)) & (n_new <= n_old * (1 + 1e-9) + tiny)
@@ -193,7 +194,7 @@ def first_order(lane, cfg, carry, T_now, T_next, T_dot):
     """One step of eq. 3.59 towards ``T_next`` (target moving from ``T_now`` at ``T_dot``);
     returns ``(carry, locked)``."""
     q = carry.q
-    e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, 0)
+    e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, lane.ee)
     k = _gain(cfg, lane)
     ff = jnp.asarray(cfg.feedforward, q.dtype)
     rhs = k * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_dot,))[1]
@@ -208,8 +209,8 @@ def second_order(lane, cfg, carry, T_now, T_next, T_dot, T_ddot):
     q = carry.q
     dt = lane.dt
     qd = carry.dq / dt
-    e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, 0)
-    f = lambda x, Y: lane.metric(ee_pose_lane(lane.chain, x, 0), Y)  # noqa: E731
+    e, Je, T, J6 = error_jacobian(lane.metric, lane.chain, q, T_now, lane.ee)
+    f = lambda x, Y: lane.metric(ee_pose_lane(lane.chain, x, lane.ee), Y)  # noqa: E731
     ff = jnp.asarray(cfg.feedforward, q.dtype)
     ydot = ff * T_dot
     edot_fn = lambda x, Y: jax.jvp(f, (x, Y), (qd, ydot))[1]  # noqa: E731

@@ -36,9 +36,13 @@ class Trajectory:
     * ``t (..., S)``: sample times in seconds (``generate`` may stretch its time axis so that
       the spline respects the speed and acceleration limits, hence the batch axes);
     * ``q (..., S, dof)``: joint values at the samples;
-    * ``qdot``, ``qddot (..., S, dof)``: velocity and acceleration of the clamped cubic spline
-      through the samples (``qddot`` are the spline's moments: with ``q`` and ``t`` they fix the
-      spline, see :func:`interpolate`);
+    * ``qdot``, ``qddot (..., S, dof)``: joint speeds (within the speed limit the call was
+      given) and accelerations at the samples. ``track`` (``interpolation="linear"``): what a rate
+      controller sends, ``qdot[k] = (q[k+1] - q[k]) / dt`` held from sample ``k`` to ``k+1``
+      (zero at the last sample: the path ends) and ``qddot[k]`` its change at sample ``k``.
+      ``generate`` (``interpolation="cubic"``): velocity and acceleration of the clamped cubic
+      spline through the samples (``qddot`` are the spline's moments: with ``q`` and ``t`` they
+      fix the spline, see :func:`interpolate`);
     * ``pos_err``, ``rot_err (..., S)``: distance (m) and rotation angle (rad) between the
       end-effector pose and the target of each sample;
     * ``locked (..., S)``: samples where a step was rejected and the arm held still (3.2);
@@ -50,8 +54,9 @@ class Trajectory:
     * ``steps (...)``: number of steps taken until the goal was reached (``generate``; ``S-1``
       for ``track``), ``duration (...)``: ``t`` at that sample;
     * ``max_speed``, ``max_acceleration (..., dof)``: exact maxima of ``|q'|`` and ``|q''|``
-      over the whole spline (at and between the samples);
-    * ``joint_names``: static.
+      over the whole trajectory (the spline's at and between the samples for ``generate``,
+      ``max |qdot|`` and ``max |qddot|`` for ``track``);
+    * ``joint_names``, ``interpolation`` (``"linear"`` or ``"cubic"``, see above): static.
     """
 
     t: Any
@@ -68,6 +73,7 @@ class Trajectory:
     max_speed: Any
     max_acceleration: Any
     joint_names: tuple = ()
+    interpolation: str = "cubic"
 
     @property
     def batch_shape(self) -> tuple:
@@ -85,8 +91,8 @@ class Trajectory:
         return jax.tree_util.tree_map(lambda x: x[idx], self)
 
     def sample(self, times):
-        """Spline value, velocity and acceleration at ``times`` (T,) for a single trajectory:
-        three ``(T, dof)`` arrays."""
+        """Joint values, speeds and accelerations at ``times`` (T,) for a single trajectory:
+        three ``(T, dof)`` arrays (:func:`interpolate`)."""
         return interpolate(self, times)
 
     def to_dataframe(self, *, until_reached: bool = False, degrees: bool = False):
@@ -148,9 +154,11 @@ class Trajectory:
             fig = plt.figure(figsize=(9, 8))
         ax = fig.subplots(3, 1, sharex=True)
         k = np.degrees if degrees else (lambda x: x)
+        # a tracked path's rates are held from one sample to the next: drawn as steps
+        style = "steps-post" if tr.interpolation == "linear" else "default"
         for j, name in enumerate(names):
             ax[0].plot(t, k(q[:, j]), label=name)
-            ax[1].plot(t, k(qd[:, j]), label=name)
+            ax[1].plot(t, k(qd[:, j]), label=name, drawstyle=style)
         ax[0].set_ylabel("joint (deg)" if degrees else "joint (rad)")
         ax[1].set_ylabel("speed (deg/s)" if degrees else "speed (rad/s)")
         ax[0].legend(fontsize=7, ncol=4)
@@ -169,15 +177,36 @@ jax.tree_util.register_dataclass(
     Trajectory,
     data_fields=["t", "q", "qdot", "qddot", "pos_err", "rot_err", "locked", "success", "status",
                  "steps", "duration", "max_speed", "max_acceleration"],
-    meta_fields=["joint_names"])
+    meta_fields=["joint_names", "interpolation"])
 
 
 def interpolate(traj: Trajectory, times):
-    """Evaluate the cubic spline of a single :class:`Trajectory` at ``times (T,)`` seconds:
-    ``(q, qdot, qddot)``, each ``(T, dof)``."""
+    """Evaluate a single :class:`Trajectory` at ``times (T,)`` seconds: ``(q, qdot, qddot)``,
+    each ``(T, dof)``; times outside the trajectory are clamped to it.
+
+    ``interpolation="cubic"`` (``generate``): the clamped cubic spline through the samples.
+    ``"linear"`` (``track``): the motion a rate controller makes, the joints on the straight
+    line from sample ``k`` to ``k + 1`` at the rate ``qdot[k]``; ``qdot`` and ``qddot`` are
+    those of the sample at or before the time (a time within 1e-9 of a sample counts as that
+    sample)."""
     if traj.batch_shape:
         raise ValueError(f"interpolate takes one trajectory; select one of the batch "
                          f"{traj.batch_shape} first (traj[i])")
     t = jnp.asarray(traj.t)
     h = t[1] - t[0]
-    return _spline.evaluate(traj.q, traj.qddot, h, jnp.asarray(times, t.dtype) - t[0])
+    rel = jnp.asarray(times, t.dtype) - t[0]
+    if traj.interpolation == "cubic":
+        return _spline.evaluate(traj.q, traj.qddot, h, rel)
+    if traj.interpolation != "linear":
+        raise ValueError(f"interpolation must be 'cubic' or 'linear', got "
+                         f"{traj.interpolation!r}")
+    q = jnp.asarray(traj.q)
+    n = q.shape[0]
+    x = jnp.clip(rel / h, 0.0, n - 1.0)
+    k = jnp.floor(x)
+    k = jnp.where(x - k > 1.0 - 1e-9, k + 1.0, k)
+    k = jnp.clip(k, 0, n - 1).astype(jnp.int32)
+    s = jnp.clip(x - k, 0.0, 1.0)[:, None]
+    nxt = jnp.minimum(k + 1, n - 1)
+    val = q[k] + s * (q[nxt] - q[k])
+    return val, jnp.asarray(traj.qdot)[k], jnp.asarray(traj.qddot)[k]

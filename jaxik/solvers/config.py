@@ -129,7 +129,8 @@ class SolverConfig:
         ``weight_cost`` (default Zghal's cost, eq. 3.37).
     step_rule: :data:`STEP_RULES`.
     criterion: ``"thesis"`` (6.1.10, per coordinate / per axis) or ``"geodesic"``.
-    ee: end-effector index.
+    ee: end-effector index (the entry points ``jaxik.solve(..., ee=name)`` also take a name and
+        look it up on the chain).
     lbfgs_memory: memory size of ``optax.lbfgs``.
     reject_divergent: reject steps that increase the residual (see :attr:`accepts_steps`).
 
@@ -224,6 +225,11 @@ class SolverConfig:
         if isinstance(self.objectives, list):
             s(self, "objectives", tuple(self.objectives))
         s(self, "metric", _metric_value(self.metric))
+        if isinstance(self.ee, str):
+            raise ValueError(f"config: ee must be an end-effector index >= 0, got {self.ee!r}; "
+                             f"a config does not know the chain: pass the name to the solver "
+                             f"(jaxik.solve(chain, T, ee={self.ee!r}), solve_batch, "
+                             f"control.track), which looks it up on the chain as jaxik.fk does")
         if not _validation.CASTING[0]:  # a cast of a checked config needs no second check
             check_hyperparameters(self)
 
