@@ -19,9 +19,6 @@ call) and its rate extrapolated: the table says so.
 from __future__ import annotations
 
 import argparse
-import math
-import os
-import platform
 import time
 
 import jax
@@ -30,6 +27,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+import benchkit  # noqa: E402
 import jaxik  # noqa: E402
 from jaxik import control  # noqa: E402
 
@@ -57,14 +55,9 @@ def random_paths(chain, n, samples, seed=0):
 
 
 def bench_batch(chain, P, q0, dt, qdot_max):
-    t0 = time.perf_counter()
-    tr = control.track(chain, P, q0, dt=dt, relative=True, qdot_max=qdot_max)
-    tr.q.block_until_ready()
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    tr = control.track(chain, P, q0, dt=dt, relative=True, qdot_max=qdot_max)
-    tr.q.block_until_ready()
-    return tr, first, time.perf_counter() - t0
+    """``(trajectories, first call s, second call s)`` of one ``control.track`` call."""
+    return benchkit.first_and_best(lambda: control.track(chain, P, q0, dt=dt, relative=True,
+                                                         qdot_max=qdot_max))
 
 
 def bench_loop(chain, P, q0, subset):
@@ -96,11 +89,8 @@ def main(argv=None):
     ap.add_argument("--qdot-max", type=float, default=2.0, help="joint speed limit (rad/s)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the random paths")
     args = ap.parse_args(argv)
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     print(f"# bench_control: {args.n} random S-figure paths x {args.samples} samples per robot, "
-          f"one track() call; jax {jax.__version__} on {jax.devices()[0].platform}, "
-          f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}, "
-          f"load average {load[0]:.2f}, seed {args.seed}")
+          f"one track() call, seed {args.seed}; {benchkit.machine_line()}")
     print(f"{'robot':<14} {'compile+1st (s)':>15} {'warm (s)':>9} {'traj/s':>9} "
           f"{'sample-steps/s':>15} {'all samples ok':>15} | {'loop traj/s':>11} "
           f"{'loop steps/s':>12} {'loop ok':>8} {'speed-up':>9}")
@@ -121,8 +111,7 @@ def main(argv=None):
           f"calling jaxik.solve (defaults) per sample with q0 = previous answer; its rate is "
           f"extrapolated from that subset. 'ok': every sample within 10 mm / 1 deg (track: "
           f"Trajectory.success; loop: every solve succeeded, at the solver's own tolerance).")
-    print(f"# load average at the end: {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg")
-          else "")
+    print(f"# load average at the end: {benchkit.load1():.2f}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ seed))`` (float64, jaxik's default solver). Rows:
 The pieces are the same in every row (``chunk_size = n / 2``), so every row solves the same
 sub-batches. 'cold s' is the first call (compilation included); 'solves/s' is n over the best
 of ``--repeats`` warm calls (after ``block_until_ready``). Every claimed success is re-checked
-by float64 forward kinematics (:func:`jaxik.metrics.success.recheck`, geodesic criterion at the
+by float64 forward kinematics (:func:`benchkit.recheck`, jaxik's geodesic criterion at the
 solver's tolerances, joints in range); 'false' counts claims that fail it. 'load' is the
 1-minute load average after the row: the machine may be shared, so read the rows of one run
 against each other.
@@ -27,7 +27,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -40,12 +39,12 @@ def child(args) -> None:
     jax.config.update("jax_enable_x64", True)
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+    import benchkit
     import jaxik
     from jaxik import distributed
-    from jaxik.metrics.success import recheck
 
     chain = jaxik.load_robot(args.robot)
-    T = np.asarray(jaxik.fk(chain, chain.random_q(args.n, seed=args.seed)))
+    T = benchkit.random_targets(chain, args.n, args.seed)
     cfg = jaxik.DEFAULT_CONFIG
     half = args.n // 2
     devs = jax.devices()
@@ -64,21 +63,11 @@ def child(args) -> None:
                                                                                        Ts)))
     out = []
     for name, fn in runs:
-        t0 = time.perf_counter()
-        r = jax.block_until_ready(fn())
-        cold = time.perf_counter() - t0
-        best = float("inf")
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            r = jax.block_until_ready(fn())
-            best = min(best, time.perf_counter() - t0)
-        q = np.asarray(r.q)
-        ok = np.asarray(r.success)
-        good = recheck(chain, q, T, "geodesic", float(cfg.pos_tol), float(cfg.rot_tol),
-                       require_in_range=True)
+        r, cold, best = benchkit.first_and_best(fn, args.repeats)
+        v = benchkit.recheck(chain, r.q, T, r.success, float(cfg.pos_tol), float(cfg.rot_tol))
         out.append(dict(mode=name, devices=len(devs), cold_s=cold, warm_s=best,
-                        solves_s=args.n / best, success=100 * ok.mean(),
-                        false=int(np.sum(ok & ~good)), load=os.getloadavg()[0]))
+                        solves_s=args.n / best, success=100 * v["claimed"].mean(),
+                        false=v["false"], load=benchkit.load1()))
     print("RESULT " + json.dumps(out))
 
 
@@ -97,8 +86,11 @@ def main() -> None:
         return
     import jax
 
-    print(f"bench_devices: robot {args.robot}, n {args.n}, seed {args.seed}, jax "
-          f"{jax.__version__}, {os.cpu_count()} CPU cores, float64, default solver")
+    import benchkit
+
+    jax.config.update("jax_enable_x64", True)   # as in the children, for the machine line
+    print(f"bench_devices: robot {args.robot}, n {args.n}, seed {args.seed}, float64, default "
+          f"solver; {benchkit.machine_line()}")
     rows = []
     for d in (1, 2):
         env = dict(os.environ, JAX_PLATFORMS="cpu",
@@ -111,11 +103,10 @@ def main() -> None:
             raise SystemExit(f"the {d}-device run failed:\n{p.stderr[-3000:]}")
         line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")][-1]
         rows += json.loads(line[len("RESULT "):])
-    print(f"{'mode':<28} {'devices':>7} {'cold s':>7} {'warm s':>7} {'solves/s':>9} "
-          f"{'success %':>9} {'false':>5} {'load':>5}")
-    for r in rows:
-        print(f"{r['mode']:<28} {r['devices']:>7} {r['cold_s']:>7.2f} {r['warm_s']:>7.3f} "
-              f"{r['solves_s']:>9,.0f} {r['success']:>9.2f} {r['false']:>5} {r['load']:>5.2f}")
+    cols = [("mode", ""), ("devices", "d"), ("cold s", ".2f", "cold_s"),
+            ("warm s", ".3f", "warm_s"), ("solves/s", ",.0f", "solves_s"),
+            ("success %", ".2f", "success"), ("false", "d"), ("load", ".2f")]
+    print(benchkit.format_table(cols, rows))
 
 
 if __name__ == "__main__":

@@ -14,13 +14,12 @@ configuration (after compilation; compile time separately) for
 from __future__ import annotations
 
 import argparse
-import platform
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import benchkit
 import jaxik
 from jaxik import kinematics as kin
 from jaxik import robots as robot_data
@@ -76,15 +75,9 @@ def naive_fk_jac(chain):
 
 
 def timeit(fn, repeat):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    compile_s = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return compile_s, best
+    """``(first call s, best of repeat s)``: the first call compiles."""
+    _, first, best = benchkit.first_and_best(fn, repeat)
+    return first, best
 
 
 def main(argv=None):
@@ -94,8 +87,7 @@ def main(argv=None):
     ap.add_argument("--robots", default="pa10,panda")
     args = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)  # so that float64 can be measured; float32 inputs stay float32
-    print(f"jaxik {jaxik.__version__}, jax {jax.__version__}, {platform.processor() or platform.machine()}, "
-          f"devices {jax.devices()}, N = {args.n}, best of {args.repeat}")
+    print(f"N = {args.n}, best of {args.repeat}; {benchkit.machine_line()}")
     hdr = (f"{'robot':<7} {'dtype':<8} {'what':<7} {'jaxik us/cfg':>13} {'naive us/cfg':>13} "
            f"{'speed-up':>9} {'jaxik compile s':>16} {'naive compile s':>16}")
     print(hdr)

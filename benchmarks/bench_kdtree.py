@@ -13,33 +13,25 @@ force (indices and distances bitwise equal) on the brute-force subset of the que
 from __future__ import annotations
 
 import argparse
-import csv
-import os
-import platform
 import time
 
 import jax
 import numpy as np
 
+import benchkit
 import jaxik
 from jaxik import kdtree as kd
 
 
 def _timed(fn, reps):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
+    """``(result, best of reps s, compile s = first call - best)``."""
+    out, first, best = benchkit.first_and_best(fn, reps)
     return out, best, max(first - best, 0.0)
 
 
 def _features(chain, n, seed, orientation, weight):
-    q = chain.random_q(n, seed=seed)
-    return np.asarray(kd.pose_features(jaxik.fk(chain, q), orientation, weight))
+    T = benchkit.random_targets(chain, n, seed)
+    return np.asarray(kd.pose_features(T, orientation, weight))
 
 
 def main(argv=None):
@@ -73,13 +65,9 @@ def main(argv=None):
         scipy_version = scipy.__version__
     except ImportError:  # benchmark-only dependency
         cKDTree, scipy_version = None, "not installed"
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"# jaxik kd-tree benchmark | robot {a.robot} ({chain.dof} dof) | features "
           f"{a.orientation} ({kd.feature_dim(a.orientation)}-D), weight {a.weight} m/rad")
-    print(f"# jax {jax.__version__} on {jax.devices()[0].device_kind} "
-          f"({jax.default_backend()}), numpy {np.__version__}, scipy {scipy_version}, "
-          f"{os.cpu_count()} CPUs, load avg {load:.1f}, "
-          f"{platform.processor() or platform.machine()}")
+    print(f"# {benchkit.machine_line()}, scipy {scipy_version}")
     print(f"# queries: {a.queries} tree / {a.brute_queries} brute force; leaf_size "
           f"{a.leaf_size}, lanes {lanes}, float "
           f"{'64' if jax.config.jax_enable_x64 else '32'}; times per query in microseconds")
@@ -122,15 +110,9 @@ def main(argv=None):
                                  ckdtree_us=ck.get(k, np.nan) * 1e6, exact=exact))
     hdr = ("N", "split", "depth", "build_ms", "k", "compile_s", "tree_us", "brute_us",
            "speedup", "ckdtree_us", "exact")
-    print("| " + " | ".join(hdr) + " |")
-    print("|" + "---|" * len(hdr))
-    for r in rows:
-        print("| " + " | ".join(_fmt(r[h]) for h in hdr) + " |")
+    print(benchkit.markdown_table(hdr, [[_fmt(r[h]) for h in hdr] for r in rows]))
     if a.csv:
-        with open(a.csv, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=hdr)
-            w.writeheader()
-            w.writerows(rows)
+        benchkit.write_csv(a.csv, hdr, rows)
     if not all(r["exact"] for r in rows):
         raise SystemExit("kd-tree results differ from brute force")
 
@@ -139,15 +121,14 @@ def main(argv=None):
         F = _features(chain, n, 1, a.orientation, a.weight)
         print(f"\n# sweep: N={n}, k={k}, split widest; tree us/query")
         bss = [None, 64, 256, 1024]
-        print("| leaf_size | depth | " + " | ".join(f"lanes {b}" for b in bss) + " |")
-        print("|" + "---|" * (len(bss) + 2))
+        print(benchkit.markdown_table(["leaf_size", "depth"] + [f"lanes {b}" for b in bss], []))
         for leaf in (8, 16, 32, 64, 128):
             tree = kd.build(F, leaf_size=leaf, split="widest")
             cells = []
             for b in bss:
                 _, t, _ = _timed(lambda: kd.query(tree, Q_all, k, lanes=b), a.reps)
                 cells.append(f"{t / len(Q_all) * 1e6:.1f}")
-            print(f"| {leaf} | {tree.depth} | " + " | ".join(cells) + " |")
+            print(benchkit.markdown_row([leaf, tree.depth] + cells), flush=True)
 
 
 def _fmt(v):

@@ -12,15 +12,13 @@ a second call (compiled), so compile time is reported separately. float64.
 """
 
 import argparse
-import platform
 import time
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import numpy as np  # noqa: E402
-
+import benchkit  # noqa: E402
 import jaxik  # noqa: E402
 from jaxik import multistart as ms  # noqa: E402
 
@@ -38,13 +36,12 @@ def main():
     a = ap.parse_args()
     n = 200 if a.quick else a.n
     robots = ["puma", "pa10"] if a.quick else a.robots.split(",")
-    print(f"jax {jax.__version__}, {platform.processor() or platform.machine()}, "
-          f"devices {jax.devices()}, n={n}, config {BASE}")
+    print(f"n={n}, config {BASE}; {benchkit.machine_line()}")
     print(f"{'robot':15s} {'strategy':20s} {'thesis %':>9s} {'strict %':>9s} "
           f"{'solves/s':>9s} {'strict/s':>9s} {'mean it':>8s} {'1st call s':>10s}")
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=1)))
+        T = benchkit.random_targets(chain, n, seed=1)
         for strat in a.strategies.split(","):
             row = []
             first = 0.0

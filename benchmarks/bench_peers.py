@@ -8,8 +8,8 @@ PR2 right arm, EXO).
     python benchmarks/bench_peers.py --jaxik-config CFG --jaxik-seeds kdtree:10   # one more row
     python benchmarks/bench_peers.py --tol-sweep       # how tight ik_LM's tol must be
 
-Targets: ``jaxik.ee_poses(chain, chain.random_q((n,), seed))`` (seed 1), the same for every
-solver. The peer's robot is built from jaxik's own chain data (per-joint fixed transforms
+Targets: ``jaxik.fk(chain, chain.random_q((n,), seed))`` (seed 1; :func:`benchkit.random_targets`),
+the same for every solver. The peer's robot is built from jaxik's own chain data (per-joint fixed transforms
 ``chain.pre`` / ``chain.post``, ``chain.base``, ``chain.tools``, limits
 ``chain.nominal_limits()``) as an ``rtb.ETS`` of elementary transforms, and its ``fkine`` is
 checked against ``jaxik.ee_poses`` (1e-9) on random q before anything is timed.
@@ -30,9 +30,10 @@ robots) is left out of it and reported on its own column.
 
 Every reported success of both libraries is re-checked with jaxik's FK at the strict
 criterion (position error <= 1e-6 m and rotation angle <= 1e-6 rad, geodesic) and the joint
-limits (limited joints only, as jaxik's solvers enforce them): the ``verified %`` column.
-'jaxik/ik_LM' is jaxik's warm solves/s over ik_LM's on the same robot, on all workers and on
-one. The header states the machine's load average (``os.getloadavg``) at the start.
+limits (limited joints only, as jaxik's solvers enforce them; :func:`benchkit.recheck`): the
+``verified %`` column. 'jaxik/ik_LM' is jaxik's warm solves/s over ik_LM's on the same robot,
+on all workers and on one. The header states the machine (:func:`benchkit.machine_line`: CPU
+model, cores, versions, the load average at the start).
 
 roboticstoolbox-python is a benchmark-only dependency. When it is missing the script installs
 it with pip into the running interpreter, with a constraints file that pins the installed
@@ -46,21 +47,21 @@ throughout; jaxik uses whatever threads XLA's CPU backend takes.
 from __future__ import annotations
 
 import argparse
-import csv
 import importlib
 import importlib.metadata
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-# measure the checkout this script lives in, not whatever copy of jaxik is installed
+# benchkit (the benchmarks' shared helpers) and the checkout this script lives in, not
+# whatever copy of jaxik is installed
 _REPO = Path(__file__).resolve().parents[1]
-if str(_REPO) not in sys.path:
-    sys.path.insert(0, str(_REPO))
+for _path in (_REPO / "benchmarks", _REPO):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import jax  # noqa: E402
 
@@ -68,16 +69,19 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+import benchkit  # noqa: E402
 import jaxik  # noqa: E402
-from jaxik.metrics import geodesic_criterion  # noqa: E402
+from benchkit import load1, random_targets, recheck  # noqa: E402
 from jaxik.multistart.api import even_split  # noqa: E402
 
 #: packages whose installed versions the peer's installation must leave unchanged
 PINNED = ("jax", "jaxlib", "numpy", "scipy")
 PEER_PACKAGE = "roboticstoolbox-python"
 ROBOTS = ("puma", "pa10", "pr2_right_arm", "exo")
-POS_TOL = 1e-6      # metres
-ROT_TOL = 1e-6      # radians
+POS_TOL, ROT_TOL = benchkit.STRICT     # metres, radians: 1e-6, 1e-6
+#: the re-check of every reported success (:func:`benchkit.recheck`): the strict pose
+#: criterion and every limited joint within [lower, upper] exactly
+STRICT_CHECK = dict(pos_tol=POS_TOL, rot_tol=ROT_TOL, range_tol=0.0)
 #: ik_LM's tol bounds E = 1/2 |e|^2 with e = (position error, rotation vector); E < 5e-13
 #: gives |e| < 1e-6 and so both strict bounds. The sweep (--tol-sweep) shows what looser
 #: values let through.
@@ -250,42 +254,7 @@ def check_peer_fk(chain, ets, robot, joints, n: int = 100, seed: int = 7, ee: in
     return worst
 
 
-# ---------------------------------------------------------------------- verification
-def strict_check(chain, q, T_target, reported, ee: int = 0, pos_tol=POS_TOL, rot_tol=ROT_TOL):
-    """Re-check reported successes with jaxik's FK. Returns a dict of numpy arrays:
-    ``verified`` (reported and pose within pos_tol / rot_tol and every limited joint within
-    [lower, upper]), ``pose_ok``, ``in_range``, ``pos_err``, ``rot_err``, ``finite``.
-    Rows of ``q`` with non-finite values count as failures (they are not passed to FK)."""
-    q = np.asarray(q, float)
-    T_target = np.asarray(T_target, float)
-    reported = np.asarray(reported, bool)
-    finite = np.all(np.isfinite(q), axis=-1)
-    q_safe = np.where(finite[:, None], q, np.asarray(chain.midrange())[None, :])
-    T = np.asarray(jaxik.ee_poses(chain, q_safe))[:, chain.ee_index(ee)]
-    crit = geodesic_criterion(T, T_target, pos_tol, np.degrees(rot_tol))
-    pos_err = np.where(finite, np.asarray(crit.position_error), np.inf)
-    rot_err = np.where(finite, np.asarray(crit.orientation_error), np.inf)
-    pose_ok = finite & (pos_err <= pos_tol) & (rot_err <= rot_tol)
-    lim = np.asarray(chain.limited, bool)
-    lo, hi = np.asarray(chain.lower, float), np.asarray(chain.upper, float)
-    inside = (q >= lo) & (q <= hi)
-    in_range = finite & np.all(inside | ~lim, axis=-1)
-    return dict(verified=reported & pose_ok & in_range, pose_ok=pose_ok, in_range=in_range,
-                pos_err=pos_err, rot_err=rot_err, finite=finite)
-
-
 # ---------------------------------------------------------------------- solvers
-def _load1() -> float:
-    """The machine's 1-minute load average (nan where the platform has none)."""
-    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-
-
-def jaxik_targets(chain, n: int, seed: int) -> np.ndarray:
-    """``(n, 4, 4)`` reachable targets of the first end effector:
-    ``jaxik.ee_poses(chain, chain.random_q((n,), seed))``."""
-    return np.asarray(jaxik.ee_poses(chain, chain.random_q((n,), seed=seed)))[:, 0]
-
-
 def _jaxik_call(chain, T, kwargs):
     res = jaxik.solve_batch(chain, T, **kwargs)
     jax.block_until_ready(res)
@@ -463,18 +432,6 @@ def peer_kwargs(a, tol=None):
 
 
 # ---------------------------------------------------------------------- tables
-def _fmt_table(rows, cols):
-    head = " | ".join(c for c, _ in cols)
-    lines = ["| " + head + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in rows:
-        lines.append("| " + " | ".join(f(r) for _, f in cols) + " |")
-    return "\n".join(lines)
-
-
-def _num(key, fmt):
-    return lambda r: "" if r.get(key) is None else format(r[key], fmt)
-
-
 def add_ratios(rows, parallel_workers: int):
     """Set ``x_parallel`` / ``x_single`` on every jaxik row: its warm solves/s divided by
     those of the same robot's ``ik_LM`` row on ``parallel_workers`` workers / on one worker
@@ -490,32 +447,15 @@ def add_ratios(rows, parallel_workers: int):
 
 
 def table_columns(parallel_workers: int):
-    return [("robot", lambda r: r["robot"]), ("solver", lambda r: r["solver"]),
-            ("workers", lambda r: "" if r.get("workers") is None else str(r["workers"])),
-            ("success %", _num("reported", ".2f")),
-            ("verified %", _num("verified", ".2f")),
-            ("false ok", lambda r: str(r["false_successes"])),
-            ("solves/s warm", _num("solves_per_s", ".0f")),
-            ("verified/s", _num("verified_per_s", ".0f")),
-            ("run s", _num("seconds", ".3f")),
-            ("cold 1st call s", _num("first_call_s", ".2f")),
-            ("pool start-up s", _num("startup_s", ".2f")),
-            (f"jaxik/ik_LM ({parallel_workers} workers)", _num("x_parallel", ".2f")),
-            ("jaxik/ik_LM (1 worker)", _num("x_single", ".2f"))]
-
-
-def text_table(rows, cols) -> str:
-    """The rows as an aligned plain-text table (numbers right-aligned)."""
-    cells = [[c for c, _ in cols]] + [[f(r) for _, f in cols] for r in rows]
-    widths = [max(len(row[i]) for row in cells) for i in range(len(cols))]
-    out = []
-    for k, row in enumerate(cells):
-        parts = []
-        for i, c in enumerate(row):
-            left = i < 2 or k == 0
-            parts.append(c.ljust(widths[i]) if left else c.rjust(widths[i]))
-        out.append("  ".join(parts).rstrip())
-    return "\n".join(out)
+    """The result table's columns: ``(header, format spec, row key)`` (``""``: text)."""
+    return [("robot", ""), ("solver", ""), ("workers", "d"),
+            ("success %", ".2f", "reported"), ("verified %", ".2f", "verified"),
+            ("false ok", "d", "false_successes"), ("solves/s warm", ".0f", "solves_per_s"),
+            ("verified/s", ".0f", "verified_per_s"), ("run s", ".3f", "seconds"),
+            ("cold 1st call s", ".2f", "first_call_s"),
+            ("pool start-up s", ".2f", "startup_s"),
+            (f"jaxik/ik_LM ({parallel_workers} workers)", ".2f", "x_parallel"),
+            ("jaxik/ik_LM (1 worker)", ".2f", "x_single")]
 
 
 def tol_sweep(rtb, a, robots):
@@ -527,14 +467,14 @@ def tol_sweep(rtb, a, robots):
     out = []
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = np.asarray(jaxik.ee_poses(chain, chain.random_q((n,), seed=a.seed)))[:, 0]
+        T = random_targets(chain, n, a.seed)
         ets, robot, joints = build_peer(rtb, chain)
         check_peer_fk(chain, ets, robot, joints)
         for tol in SWEEP_TOLS:
             q, ok, _, _, dt = run_peer(ets.ik_LM, T, len(joints), joints, chain.dof,
                                        **peer_kwargs(a, tol))
-            chk = strict_check(chain, q, T, ok)
-            false_ok = int(np.sum(ok & ~chk["verified"]))
+            chk = recheck(chain, q, T, ok, **STRICT_CHECK)
+            false_ok = chk["false"]
             pe = float(np.max(chk["pos_err"][ok])) if ok.any() else float("nan")
             re = float(np.max(chk["rot_err"][ok])) if ok.any() else float("nan")
             print(f"{name:15s} {tol:8.0e} {100 * ok.mean():11.2f} "
@@ -601,13 +541,8 @@ def main(argv=None):
 
     rtb = ensure_peer(install=not a.no_install)
     rtb_version = importlib.metadata.version(PEER_PACKAGE) if rtb is not None else None
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    header = (f"jaxik {jaxik.__version__} ({Path(jaxik.__file__).parent}), jax {jax.__version__}, "
-              f"numpy {np.__version__}, {PEER_PACKAGE} {rtb_version or 'not installed'}, "
-              f"python {platform.python_version()}, {platform.machine()} "
-              f"{platform.processor() or ''}, os.cpu_count() {os.cpu_count()}, "
-              f"machine load (1/5/15 min) {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} "
-              f"at start, devices {jax.devices()}")
+    header = (f"jaxik from {Path(jaxik.__file__).parent}, {PEER_PACKAGE} "
+              f"{rtb_version or 'not installed'}; at start: {benchkit.machine_line()}")
     print(header)
     if a.tol_sweep:
         if rtb is None:
@@ -633,10 +568,10 @@ def main(argv=None):
 
     def record(name, solver, chain, T, q, ok, dt, library, workers=None, first=None,
                startup=None, api="ets", notes=""):
-        chk = strict_check(chain, q, T, ok)
+        chk = recheck(chain, q, T, ok, **STRICT_CHECK)
         row = dict(robot=name, solver=solver, library=library, api=api, workers=workers,
                    n=len(T), reported=100 * ok.mean(), verified=100 * chk["verified"].mean(),
-                   false_successes=int(np.sum(ok & ~chk["verified"])),
+                   false_successes=chk["false"],
                    solves_per_s=len(T) / dt, verified_per_s=chk["verified"].sum() / dt,
                    seconds=dt, first_call_s=first, startup_s=startup, x_parallel=None,
                    x_single=None, notes=notes)
@@ -648,13 +583,13 @@ def main(argv=None):
 
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = jaxik_targets(chain, n, a.seed)
-        T_warm = jaxik_targets(chain, n, warm_seed)
+        T = random_targets(chain, n, a.seed)
+        T_warm = random_targets(chain, n, warm_seed)
         for kw in jaxik_runs:
             res, q, ok, cold, dt = run_jaxik(chain, T, T_warm, kw, a.repeat)
             record(name, jaxik_label(kw), chain, T, q, ok, dt, "jaxik", first=cold,
                    notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
-                         f"load {_load1():.2f}")
+                         f"load {load1():.2f}")
         if rtb is None:
             continue
         ets, robot, joints = build_peer(rtb, chain)
@@ -671,24 +606,19 @@ def main(argv=None):
                        notes=f"{peer_desc}; {len(out['pids'])} worker processes seen; "
                              f"fkine vs jaxik {fk_err:.1e}; mean searches "
                              f"{out['searches'].mean():.2f}, mean iterations "
-                             f"{out['iterations'].mean():.1f}; load {_load1():.2f}")
+                             f"{out['iterations'].mean():.1f}; load {load1():.2f}")
 
     add_ratios(rows, int(a.workers))
     cols = table_columns(int(a.workers))
     print()
-    print(text_table(rows, cols))
+    print(benchkit.format_table(cols, rows))
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     fields = ["robot", "solver", "workers", "n", "reported", "verified", "false_successes",
               "solves_per_s", "verified_per_s", "seconds", "first_call_s", "startup_s",
               "x_parallel", "x_single", "notes"]
-    with open(out / "peers.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in fields})
+    benchkit.write_csv(out / "peers.csv", fields, rows)
     md = [f"# jaxik vs roboticstoolbox-python ik_LM (n = {n} per robot)", "", header, "",
-          f"- targets: `jaxik.ee_poses(chain, chain.random_q(({n},), seed={a.seed}))`, the "
+          f"- targets: `jaxik.fk(chain, chain.random_q(({n},), seed={a.seed}))`, the "
           "same for every solver",
           "- jaxik: " + "; ".join(f"`{jaxik_label(k)}`" for k in jaxik_runs)
           + f"; 'cold 1st call s' is a first call on another {n} targets (seed {warm_seed}; "
@@ -705,7 +635,7 @@ def main(argv=None):
           "- 'jaxik/ik_LM': jaxik's warm solves/s over ik_LM's on the same robot",
           f"- wall-clock timings, fastest of {max(a.repeat, 1)} timed pass(es), on the "
           "machine above (it may have been shared with other work: see the load average)", "",
-          _fmt_table(rows, cols + [("notes", lambda r: r["notes"])]), ""]
+          benchkit.format_markdown(cols + [("notes", "")], rows), ""]
     (out / "peers.md").write_text("\n".join(md))
     print(f"wrote {out / 'peers.csv'} and {out / 'peers.md'}")
 

@@ -18,8 +18,9 @@ was never used for tuning (and say which). Where a table makes a "cold" first ca
 different target set of the same size drawn with ``seed + 1000``, so the timed call solves
 targets that nothing has seen.
 
-Re-check. Every claimed success is re-judged by :func:`jaxik.metrics.success.recheck`: float64
-forward kinematics of the returned ``q``, geodesic criterion (position distance and rotation
+Re-check. Every claimed success is re-judged by :func:`benchkit.recheck` (the benchmarks'
+shared helpers, ``benchmarks/benchkit.py``): float64 forward kinematics of the returned ``q``
+with jaxik's FK, jaxik's geodesic criterion (position distance and rotation
 angle of ``R_a R_d^T``) at 1e-6 m and 1e-6 rad unless a table says otherwise, and every limited
 joint within its limits. ``verified %`` is the share of all targets that are claimed *and*
 pass the re-check; ``false`` counts claims that fail it (it should be 0).
@@ -65,9 +66,9 @@ Tables (default: defaults, latency, startup and float32; scaling only with ``--s
 * ``scaling`` (``--scaling`` or ``--only scaling``; ``--scaling-robot`` pa10): n = 1e3, 1e4,
   1e5, ... up to ``--scaling-max`` (default 1e5; 1e4 with ``--quick``; 1e6 to go further):
   cold call on a seed + 1000 set of size n, then the timed ``solve_batch`` on fresh targets:
-  warm solves/s, success %, verified %, the process's peak RSS (``resource.getrusage``
-  ``ru_maxrss``, monotone over the whole run, so run ``--only scaling`` for a clean figure) and
-  its current RSS (``/proc/self/statm``, nan elsewhere) after each size.
+  warm solves/s, success %, verified %, the process's peak RSS (``VmHWM``, else
+  ``ru_maxrss``: monotone over the whole run, so run ``--only scaling`` for a clean figure) and
+  its current RSS (``VmRSS``, nan where there is no ``/proc``) after each size.
 * ``baseline`` (``--only baseline``; ``--baseline-robots`` pa10, pr2_right_arm): the thesis
   setting DLS(ADF) + VJM(TM) + DiCaCo+AxInPr(ijk), MNI 60, strict tolerance (1e-6 m / 1e-6
   rad), start q0 = q_l + 0.3 (q_h - q_l), through ``jaxik.solve`` and ``jaxik.solve_batch``,
@@ -81,7 +82,8 @@ Tables (default: defaults, latency, startup and float32; scaling only with ``--s
   strict one, every success re-checked.
 
 Each table is printed as aligned text; ``--csv PREFIX`` also writes ``PREFIX_<table>.csv``.
-The header states jax's version and backend, the CPU count and the load average at the start.
+The header states jax's backend and the machine line of :func:`benchkit.machine_line` (CPU
+model, cores, load average at the start, python / jax / numpy / jaxik versions, x64).
 All timings are wall clock on whatever threads XLA's CPU backend takes; on a shared machine
 read them together with the 'load' column.
 """
@@ -89,21 +91,21 @@ read them together with the 'load' column.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
-# measure the checkout this script lives in, not whatever copy of jaxik is installed
+# benchkit (the benchmarks' shared helpers) and the checkout this script lives in, not
+# whatever copy of jaxik is installed
 _REPO = Path(__file__).resolve().parents[1]
-if str(_REPO) not in sys.path:
-    sys.path.insert(0, str(_REPO))
+_HERE = _REPO / "benchmarks"
+for _path in (_HERE, _REPO):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 import jax  # noqa: E402
 
@@ -111,8 +113,10 @@ jax.config.update("jax_enable_x64", True)  # a benchmark script may choose the p
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+import benchkit  # noqa: E402
 import jaxik  # noqa: E402
-from jaxik.metrics.success import recheck as success_recheck  # noqa: E402
+from benchkit import (first_and_best, format_table, load1, peak_rss_mib, random_targets,  # noqa: E402
+                      recheck, rss_mib, timed_call, write_csv)
 from jaxik import solve, solve_batch  # noqa: E402
 from jaxik.solvers import SolverConfig  # noqa: E402
 from jaxik.solvers.inputs import default_q0  # noqa: E402
@@ -124,55 +128,13 @@ CFG = dict(method="dls", damping="adaptive", joint_limits="vjm_trig", metric="Di
 
 DEFAULT_ROBOTS = "puma,pa10,pr2_right_arm,exo,panda,ur5,iiwa14"
 SHORT_ROBOTS = "puma,pa10,pr2_right_arm"
-STRICT = (1e-6, 1e-6)          # metres, radians
+STRICT = benchkit.STRICT       # metres, radians: 1e-6, 1e-6
 COLD_OFFSET = 1000             # the cold call's targets: seed + COLD_OFFSET
 TABLES = ("defaults", "latency", "startup", "float32", "scaling", "baseline", "strategies")
 DEFAULT_TABLES = ("defaults", "latency", "startup", "float32")
 
 
-# ---------------------------------------------------------------------- shared helpers
-def load1() -> float:
-    """The machine's 1-minute load average (nan where the platform has none)."""
-    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-
-
-def targets(chain, n: int, seed: int) -> np.ndarray:
-    """``(n, 4, 4)`` float64 reachable targets ``jaxik.fk(chain, chain.random_q((n,), seed))``."""
-    return np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)), np.float64)
-
-
-def verify(chain, T, r, pos_tol: float = STRICT[0], rot_tol: float = STRICT[1]) -> dict:
-    """Claimed successes of result ``r`` re-judged in float64 (``q`` and ``T`` cast up):
-    jaxik's FK of ``r.q``, geodesic criterion at ``pos_tol`` / ``rot_tol``, limited joints in
-    range (+- 1e-12). Returns numpy arrays ``claimed``, ``pose_ok`` (the pose criterion
-    alone), ``passes`` (pose and range), ``verified`` (claimed and passes), the count ``false``
-    of claims that fail the re-check, of those ``false_range`` whose pose passes (a limited
-    joint out of range only), and ``range_excess`` (the largest distance in radians or metres
-    of a claimed answer's joint outside its limits, 0 when none is)."""
-    q = np.asarray(r.q, np.float64)
-    T = np.asarray(T, np.float64)
-    claimed = np.asarray(r.success, bool).reshape(-1)
-    pose_ok = success_recheck(chain, q, T, "geodesic", pos_tol, rot_tol).reshape(-1)
-    passes = success_recheck(chain, q, T, "geodesic", pos_tol, rot_tol,
-                             require_in_range=True).reshape(-1)
-    lim = np.asarray(chain.limited, bool)
-    lo, hi = np.asarray(chain.lower, np.float64), np.asarray(chain.upper, np.float64)
-    excess = np.where(lim, np.maximum(np.maximum(lo - q, q - hi), 0.0), 0.0)
-    excess = excess.reshape(claimed.size, -1).max(-1)
-    return dict(claimed=claimed, pose_ok=pose_ok, passes=passes, verified=claimed & passes,
-                false=int(np.sum(claimed & ~passes)),
-                false_range=int(np.sum(claimed & pose_ok & ~passes)),
-                range_excess=float(excess[claimed].max()) if claimed.any() else 0.0)
-
-
-def run_blocked(fn, *args, **kwargs):
-    """``fn(*args, **kwargs)`` and its wall time in seconds, after ``block_until_ready``."""
-    t0 = time.perf_counter()
-    out = fn(*args, **kwargs)
-    jax.block_until_ready(out)
-    return out, time.perf_counter() - t0
-
-
+# ---------------------------------------------------------------------- helpers
 def latency_stats(times_s) -> dict:
     """Median, p90, p99 and max (milliseconds) of per-call wall times given in seconds
     (linear-interpolation percentiles, ``numpy.percentile``'s default)."""
@@ -195,60 +157,20 @@ def scaling_sizes(max_n: int) -> list:
     return out
 
 
-def peak_rss_mib() -> float:
-    """Peak resident set size of this process so far (MiB; ``ru_maxrss`` is KiB on Linux and
-    bytes on macOS), nan where ``resource`` is missing."""
-    try:
-        import resource
-    except ImportError:
-        return float("nan")
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
-
-
-def current_rss_mib() -> float:
-    """Current resident set size (MiB) from ``/proc/self/statm``; nan where there is none."""
-    try:
-        with open("/proc/self/statm") as f:
-            pages = int(f.read().split()[1])
-        return pages * os.sysconf("SC_PAGE_SIZE") / (1024.0 * 1024.0)
-    except (OSError, ValueError, IndexError, AttributeError):
-        return float("nan")
-
-
-def format_table(columns, rows) -> str:
-    """Aligned text: ``columns`` is a list of ``(header, format)`` (a format spec such as
-    ``".2f"`` or ``",.0f"``; ``""`` for text, left-aligned), ``rows`` tuples in column order.
-    Numeric columns are right-aligned; nan prints as ``nan``."""
-    cells = [[format(v, f) if not (isinstance(v, float) and np.isnan(v)) else "nan"
-              for v, (_, f) in zip(row, columns)] for row in rows]
-    widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, (h, _) in enumerate(columns)]
-
-    def line(vals):
-        return " ".join(v.ljust(w) if f == "" else v.rjust(w)
-                        for v, w, (_, f) in zip(vals, widths, columns)).rstrip()
-
-    hdr = line([h for h, _ in columns])
-    return "\n".join([hdr, "-" * len(hdr)] + [line(c) for c in cells])
-
-
 def csv_path(prefix: str, table: str) -> str:
     """``PREFIX_<table>.csv`` (a trailing ``.csv`` on the prefix is dropped)."""
     base = prefix[:-4] if prefix.endswith(".csv") else prefix
     return f"{base}_{table}.csv"
 
 
-def emit(args, table: str, title: str, columns, csv_names, rows):
-    """Print the table (title, then aligned text) and, with ``--csv``, write it."""
+def emit(args, table: str, title: str, columns, csv_names, rows, csv_rows=None):
+    """Print the table (title, then aligned text) and, with ``--csv``, write it (``csv_rows``
+    where the CSV's rows differ from the printed ones)."""
     print(f"\n{title}")
     print(format_table(columns, rows), flush=True)
     if args.csv:
-        path = csv_path(args.csv, table)
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(csv_names)
-            w.writerows(rows)
+        path = write_csv(csv_path(args.csv, table), csv_names, rows if csv_rows is None
+                         else csv_rows)
         print(f"(written {path})", flush=True)
 
 
@@ -264,11 +186,11 @@ def run_defaults(chain, n: int, seed: int, dtype=np.float64) -> dict:
     """Cold call (seed + 1000 targets), then the timed call on the ``seed`` targets, both with
     jaxik's defaults, targets cast to ``dtype``. Returns the float64 targets ``T``, the result
     and both times."""
-    T = targets(chain, n, seed)
-    Tc = targets(chain, n, seed + COLD_OFFSET)
-    _, cold = run_blocked(solve_batch, chain, Tc.astype(dtype))
+    T = random_targets(chain, n, seed)
+    Tc = random_targets(chain, n, seed + COLD_OFFSET)
+    _, cold = timed_call(lambda: solve_batch(chain, Tc.astype(dtype)))
     Tin = T.astype(dtype)
-    r, warm = run_blocked(solve_batch, chain, Tin)
+    r, warm = timed_call(lambda: solve_batch(chain, Tin))
     return dict(T=T, T_in=Tin, r=r, cold_s=cold, warm_s=warm, n=n)
 
 
@@ -283,7 +205,7 @@ def defaults_table(args, cache: dict):
         m = run_defaults(chain, args.n, args.seed)
         cache[name] = m
         r = m["r"]
-        v = verify(chain, m["T"], r)
+        v = recheck(chain, r.q, m["T"], r.success)
         rows.append((name, chain.dof, args.n, 100 * v["claimed"].mean(),
                      100 * v["verified"].mean(), v["false"], args.n / m["warm_s"], m["cold_s"],
                      float(np.mean(r.iterations)), float(np.mean(r.n_trials)), load1()))
@@ -310,20 +232,20 @@ def latency_table(args):
           flush=True)
     for name in robot_list(args.latency_robots):
         chain = jaxik.load_robot(name)
-        Tw = targets(chain, nw, args.seed + COLD_OFFSET)
-        T = targets(chain, nc, args.seed)
+        Tw = random_targets(chain, nw, args.seed + COLD_OFFSET)
+        T = random_targets(chain, nc, args.seed)
         cold = np.nan
         for i in range(nw):
-            _, t = run_blocked(solve, chain, Tw[i])
+            _, t = timed_call(lambda: solve(chain, Tw[i]))
             if i == 0:
                 cold = t
         times, qs, oks = [], [], []
         for i in range(nc):
-            r, t = run_blocked(solve, chain, T[i])
+            r, t = timed_call(lambda: solve(chain, T[i]))
             times.append(t)
             qs.append(np.asarray(r.q))
             oks.append(bool(np.asarray(r.success)))
-        v = verify(chain, T, SimpleNamespace(q=np.stack(qs), success=np.asarray(oks)))
+        v = recheck(chain, np.stack(qs), T, np.asarray(oks))
         s = latency_stats(times)
         rows.append((name, nc, s["median_ms"], s["p90_ms"], s["p99_ms"], s["max_ms"], cold,
                      100 * v["claimed"].mean(), 100 * v["verified"].mean(), v["false"],
@@ -354,13 +276,12 @@ r = jaxik.solve_batch(chain, T)
 jax.block_until_ready(r)
 t3 = time.perf_counter()
 print("ANSWERS", flush=True)
-from jaxik.metrics.success import recheck
-ok = np.asarray(r.success, bool).reshape(-1)
-passes = recheck(chain, np.asarray(r.q), T, "geodesic", 1e-6, 1e-6, require_in_range=True)
+sys.path.insert(0, sys.argv[2])
+from benchkit import recheck
+v = recheck(chain, r.q, T, r.success)
 print(json.dumps(dict(import_s=t1 - t0, load_s=t2 - t1, solve_s=t3 - t2,
-                      success_pct=100 * float(ok.mean()),
-                      verified_pct=100 * float((ok & passes.reshape(-1)).mean()),
-                      false=int(np.sum(ok & ~passes.reshape(-1))),
+                      success_pct=100 * float(v["claimed"].mean()),
+                      verified_pct=100 * float(v["verified"].mean()), false=v["false"],
                       jaxik_file=jaxik.__file__)))
 """
 
@@ -382,15 +303,15 @@ def run_startup(n: int, seed: int, timeout: float = 600.0) -> dict:
     """One fresh-process run (see the module docstring); returns the child's split plus
     ``answers_s`` (process start to the answers) and ``wall_s`` (the whole process)."""
     chain = jaxik.load_robot("pa10")
-    T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)))
+    T = random_targets(chain, n, seed)
     with tempfile.TemporaryDirectory(prefix="jaxik_startup_") as tmp:
         env = startup_env(tmp)
         path = str(Path(tmp) / "targets.npy")
         np.save(path, T)
         answers = None
         t0 = time.perf_counter()
-        p = subprocess.Popen([sys.executable, "-c", STARTUP_CHILD, path], env=env, cwd=tmp,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen([sys.executable, "-c", STARTUP_CHILD, path, str(_HERE)], env=env,
+                             cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         lines = []
         try:
             for line in p.stdout:
@@ -452,8 +373,8 @@ def float32_table(args, cache: dict):
         if np.asarray(r.q).dtype != np.float32:
             print(f"warning: {name}: float32 targets gave {np.asarray(r.q).dtype} answers",
                   flush=True)
-        v_tol = verify(chain, T32, r, p32, r32)
-        v_strict = verify(chain, T32, r)
+        v_tol = recheck(chain, r.q, T32, r.success, p32, r32)
+        v_strict = recheck(chain, r.q, T32, r.success)
         s64 = 100 * np.asarray(m64["r"].success, bool).mean()
         rate64, rate32 = args.n / m64["warm_s"], args.n / m32["warm_s"]
         rows.append((name, args.n, rate64, rate32, rate32 / rate64, m32["cold_s"], s64,
@@ -490,10 +411,10 @@ def scaling_table(args):
     rows = []
     for n in scaling_sizes(max_n):
         m = run_defaults(chain, n, args.seed)
-        v = verify(chain, m["T"], m["r"])
+        v = recheck(chain, m["r"].q, m["T"], m["r"].success)
         rows.append((name, n, n / m["warm_s"], m["warm_s"], m["cold_s"],
                      100 * v["claimed"].mean(), 100 * v["verified"].mean(), v["false"],
-                     peak_rss_mib(), current_rss_mib(), load1()))
+                     peak_rss_mib(), rss_mib(), load1()))
         del m, v
         print(f"  n={n}: done", flush=True)
     cols = [("robot", ""), ("n", ",d"), ("solves/s", ",.0f"), ("warm s", ".2f"),
@@ -565,16 +486,9 @@ def naive_solver(chain):
 
 
 def timed(fn, *args, repeat=2):
-    t0 = time.perf_counter()
-    out = fn(*args)
-    jax.block_until_ready(out)
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn(*args)
-        jax.block_until_ready(out)
-        best = min(best, time.perf_counter() - t0)
+    """``(result, compile_s, run_s)``: ``run_s`` the best of ``repeat`` calls after a first
+    one, ``compile_s`` the first call's extra time (:func:`benchkit.first_and_best`)."""
+    out, first, best = first_and_best(lambda: fn(*args), repeat)
     return out, max(first - best, 0.0), best
 
 
@@ -585,17 +499,11 @@ def default_strategies():
             f"{thesis}@kdtree:10:parallel", f"{thesis}@parallel:8"]
 
 
-def recheck(chain, T, r, strict):
-    """Success of the returned q judged again from its forward kinematics by jaxik's one
-    success criterion (:func:`jaxik.metrics.success.recheck`, full pose, joints in range):
-    strict = geodesic at 1e-6 m / 1e-6 rad, otherwise the thesis's 10 mm per coordinate and
-    1 degree per axis."""
-    if strict:
-        kind, pos_tol, rot_tol = "geodesic", 1e-6, 1e-6
-    else:
-        kind, pos_tol, rot_tol = "thesis", 0.01, np.radians(1.0)
-    return success_recheck(chain, np.asarray(r.q), np.asarray(T), kind, pos_tol, rot_tol,
-                           require_in_range=True).reshape(-1)
+#: the strategies table's criteria, as :func:`benchkit.recheck` arguments (the full pose and
+#: every limited joint in range): the thesis's 10 mm per coordinate and 1 degree per axis, and
+#: the strict 1e-6 m / 1e-6 rad geodesic one
+CRITERIA = {"THESIS": dict(pos_tol=0.01, rot_tol=np.radians(1.0), criterion="thesis"),
+            "STRICT": dict(pos_tol=STRICT[0], rot_tol=STRICT[1], criterion="geodesic")}
 
 
 def strategy_table(args):
@@ -603,94 +511,69 @@ def strategy_table(args):
         or default_strategies()
     print(f"\nmulti-start strategies: N={args.n} targets per robot, float64; thesis = 10 mm "
           f"per coordinate and 1 deg per axis, strict = 1e-6 m and 1e-6 rad (geodesic); "
-          f"solves/s from the second call (the first compiles; its extra time is 'compile s')")
-    hdr = (f"{'robot':<14} {'config':<36} {'seeds':<26} {'thesis %':>8} {'strict %':>8} "
-           f"{'thesis/s':>9} {'strict/s':>9} {'mean it':>7} {'compile s':>9}")
+          f"solves/s from the second call (the first compiles; its extra time is 'compile s')",
+          flush=True)
     rows = []
-    print(hdr, flush=True)
-    print("-" * len(hdr), flush=True)
     for name in robot_list(args.strategy_robots):
         chain = jaxik.load_robot(name)
-        T = np.asarray(jaxik.fk(chain, chain.random_q(args.n, seed=args.seed)))
+        T = random_targets(chain, args.n, args.seed)
         for item in items:
             cfg, _, seeds = item.partition("@")
             seeds = seeds or None
             res = {}
             for crit in ("THESIS", "STRICT"):
                 key = f"{cfg}-{crit}"
-                t0 = time.perf_counter()
-                solve_batch(chain, T, config=key, seeds=seeds)
-                t1 = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                r = solve_batch(chain, T, config=key, seeds=seeds)
-                t = time.perf_counter() - t0
-                ok = np.asarray(r.success, bool).reshape(-1)
-                checked = recheck(chain, T, r, crit == "STRICT")
-                if np.any(ok & ~checked):
-                    raise AssertionError(f"{name} {item} {crit}: {int(np.sum(ok & ~checked))} "
-                                         f"reported successes fail the re-check")
-                res[crit] = (100 * ok.mean(), args.n / t, float(np.mean(r.iterations)),
-                             max(t1 - t, 0.0))
-            row = (name, cfg, seeds or "single", res["THESIS"][0], res["STRICT"][0],
-                   res["THESIS"][1], res["STRICT"][1], res["STRICT"][2],
-                   res["THESIS"][3] + res["STRICT"][3])
-            rows.append(row)
-            line = (f"{row[0]:<14} {row[1]:<36} {row[2]:<26} {row[3]:>8.2f} {row[4]:>8.2f} "
-                    f"{row[5]:>9,.0f} {row[6]:>9,.0f} {row[7]:>7.1f} {row[8]:>9.1f}")
-            print(line, flush=True)
-    if args.csv:
-        path = csv_path(args.csv, "strategies")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["robot", "config", "seeds", "thesis_pct", "strict_pct",
-                        "thesis_solves_per_s", "strict_solves_per_s", "strict_mean_iterations",
-                        "compile_s"])
-            w.writerows(rows)
+                r, t1, t = first_and_best(lambda: solve_batch(chain, T, config=key,
+                                                              seeds=seeds))
+                v = recheck(chain, r.q, T, r.success, **CRITERIA[crit])
+                if v["false"]:
+                    raise AssertionError(f"{name} {item} {crit}: {v['false']} reported "
+                                         f"successes fail the re-check")
+                res[crit] = (100 * v["claimed"].mean(), args.n / t,
+                             float(np.mean(r.iterations)), max(t1 - t, 0.0))
+            rows.append((name, cfg, seeds or "single", res["THESIS"][0], res["STRICT"][0],
+                         res["THESIS"][1], res["STRICT"][1], res["STRICT"][2],
+                         res["THESIS"][3] + res["STRICT"][3]))
+            print(f"  {name} {item}: done", flush=True)
+    cols = [("robot", ""), ("config", ""), ("seeds", ""), ("thesis %", ".2f"),
+            ("strict %", ".2f"), ("thesis/s", ",.0f"), ("strict/s", ",.0f"), ("mean it", ".1f"),
+            ("compile s", ".1f")]
+    emit(args, "strategies", "strategies table ('mean it': strict criterion)", cols,
+         ["robot", "config", "seeds", "thesis_pct", "strict_pct", "thesis_solves_per_s",
+          "strict_solves_per_s", "strict_mean_iterations", "compile_s"], rows)
     return rows
 
 
 def baseline_table(args):
     print(f"\nbaseline: N={args.n}, float64, strict 1e-6 m / 1e-6 rad, MNI 60, thesis setting "
-          f"DLS(ADF)-VJM(TM)-DiCaCo+AxInPr(ijk) against a naive vmap + jacfwd + solve")
+          f"DLS(ADF)-VJM(TM)-DiCaCo+AxInPr(ijk) against a naive vmap + jacfwd + solve",
+          flush=True)
     rows = []
     cfg = SolverConfig(**CFG)
     for name in robot_list(args.baseline_robots):
         chain = jaxik.load_robot(name)
-        q = chain.random_q(args.n, seed=args.seed)
-        T = jnp.asarray(jaxik.fk(chain, q))
+        T = jnp.asarray(random_targets(chain, args.n, args.seed))
         q0 = jnp.asarray(np.broadcast_to(default_q0(chain), (args.n, chain.dof)))
         r, c, t = timed(lambda T_: solve(chain, T_, config=cfg), T, repeat=args.repeat)
         rows.append((name, "jaxik.solve", float(r.success.mean()), args.n / t,
                      float(r.iterations.mean()), c, t))
-        t0 = time.perf_counter()
-        rb = solve_batch(chain, T, config=cfg, chunk_size=2048, round_iters=10)
-        tb1 = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rb = solve_batch(chain, T, config=cfg, chunk_size=2048, round_iters=10)
-        tb = time.perf_counter() - t0
+        rb, c, tb = timed(lambda: solve_batch(chain, T, config=cfg, chunk_size=2048,
+                                              round_iters=10), repeat=1)
         rows.append((name, "jaxik.solve_batch", float(rb.success.mean()), args.n / tb,
-                     float(rb.iterations.mean()), max(tb1 - tb, 0.0), tb))
+                     float(rb.iterations.mean()), c, tb))
         nf = naive_solver(chain)
         (qn, okn, itn), cn, tn = timed(nf, T, q0, repeat=max(1, args.repeat - 1))
         rows.append((name, "naive vmap+jacfwd+solve", float(okn.mean()), args.n / tn,
                      float(itn.mean()), cn, tn))
-    hdr = f"{'robot':<15} {'solver':<24} {'success %':>9} {'solves/s':>10} {'mean it':>8} " \
-          f"{'compile s':>9} {'run s':>7} {'speedup':>8}"
-    print(hdr)
-    print("-" * len(hdr))
+        print(f"  {name}: done", flush=True)
     base = {r[0]: r[3] for r in rows if r[1].startswith("naive")}
-    for r in rows:
-        print(f"{r[0]:<15} {r[1]:<24} {100 * r[2]:>9.1f} {r[3]:>10,.0f} {r[4]:>8.1f} "
-              f"{r[5]:>9.2f} {r[6]:>7.2f} {r[3] / base[r[0]]:>7.1f}x", flush=True)
-    if args.csv:
-        path = csv_path(args.csv, "baseline")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["robot", "solver", "success", "solves_per_s", "mean_iterations",
-                        "compile_s", "run_s"])
-            w.writerows(rows)
+    shown = [(r[0], r[1], 100 * r[2], r[3], r[4], r[5], r[6], r[3] / base[r[0]]) for r in rows]
+    cols = [("robot", ""), ("solver", ""), ("success %", ".1f"), ("solves/s", ",.0f"),
+            ("mean it", ".1f"), ("compile s", ".2f"), ("run s", ".2f"),
+            ("speedup", lambda v: f"{v:.1f}x")]
+    emit(args, "baseline", "baseline table (speedup: solves/s over the naive solver's)", cols,
+         ["robot", "solver", "success", "solves_per_s", "mean_iterations", "compile_s",
+          "run_s"], shown, csv_rows=rows)
     return rows
 
 
@@ -741,11 +624,17 @@ def selected_tables(args) -> tuple:
 
 
 def header(args) -> str:
-    la = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    return (f"jaxik solve benchmark: jax {jax.__version__} (backend {jax.default_backend()}), "
-            f"jaxik from {Path(jaxik.__file__).parent}, python {platform.python_version()}, "
-            f"{platform.machine()} cpus={os.cpu_count()}, load average "
-            f"{la[0]:.2f} {la[1]:.2f} {la[2]:.2f}; seed {args.seed}, n {args.n}")
+    return (f"jaxik solve benchmark: jaxik from {Path(jaxik.__file__).parent}, backend "
+            f"{jax.default_backend()}; seed {args.seed}, n {args.n}; "
+            f"{benchkit.machine_line()}")
+
+
+#: the table runners by name: ``runner(args, cache)``
+RUNNERS = {"defaults": defaults_table, "latency": lambda args, cache: latency_table(args),
+           "startup": lambda args, cache: startup_table(args), "float32": float32_table,
+           "scaling": lambda args, cache: scaling_table(args),
+           "baseline": lambda args, cache: baseline_table(args),
+           "strategies": lambda args, cache: strategy_table(args)}
 
 
 def main(argv=None):
@@ -753,20 +642,7 @@ def main(argv=None):
     print(header(args), flush=True)
     cache = {}
     for table in selected_tables(args):
-        if table == "defaults":
-            defaults_table(args, cache)
-        elif table == "latency":
-            latency_table(args)
-        elif table == "startup":
-            startup_table(args)
-        elif table == "float32":
-            float32_table(args, cache)
-        elif table == "scaling":
-            scaling_table(args)
-        elif table == "baseline":
-            baseline_table(args)
-        elif table == "strategies":
-            strategy_table(args)
+        RUNNERS[table](args, cache)
 
 
 if __name__ == "__main__":

@@ -19,27 +19,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
 import time
 
+import benchkit
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-
-
-def rss_mb() -> float:
-    """Peak resident memory of this process in MB: ``VmHWM`` (Linux; reset by ``exec``, unlike
-    ``ru_maxrss``, which a child inherits from its parent's peak), else ``ru_maxrss``."""
-    try:
-        with open("/proc/self/status") as f:
-            for ln in f:
-                if ln.startswith("VmHWM:"):
-                    return int(ln.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
 
 def child(src: str, out: str, robot: str, chunk: int) -> None:
@@ -52,7 +40,7 @@ def child(src: str, out: str, robot: str, chunk: int) -> None:
     t0 = time.perf_counter()
     s = solve_stream(jaxik.load_robot(robot), src, out, chunk_size=chunk, progress=True)
     s["seconds"] = time.perf_counter() - t0
-    s["rss_mb"] = rss_mb()
+    s["rss_mb"] = benchkit.peak_rss_mib()   # VmHWM: reset by exec, unlike ru_maxrss
     print(json.dumps(s))
 
 
@@ -86,15 +74,14 @@ def main() -> None:
     src = os.path.join(args.dir, f"targets_{args.n}.npy")
     out = os.path.join(args.dir, f"result_{args.n}.parquet")
     chain = jaxik.load_robot(args.robot)
-    print(f"bench_stream: robot {args.robot}, n {args.n:,}, chunk {args.chunk}, jax "
-          f"{jax.__version__}, {os.cpu_count()} CPU cores, load {os.getloadavg()[0]:.2f}")
+    print(f"bench_stream: robot {args.robot}, n {args.n:,}, chunk {args.chunk}; "
+          f"{benchkit.machine_line()}")
     t0 = time.perf_counter()
     T = np.lib.format.open_memmap(src, mode="w+", dtype=np.float64, shape=(args.n, 4, 4))
     step = 1 << 18
     for k, a in enumerate(range(0, args.n, step)):
         b = min(a + step, args.n)
-        q = chain.random_q(b - a, seed=args.seed * 100003 + k)
-        T[a:b] = np.asarray(jaxik.fk(chain, q))
+        T[a:b] = benchkit.random_targets(chain, b - a, args.seed * 100003 + k)
     T.flush()
     del T
     t_write = time.perf_counter() - t0
@@ -113,7 +100,7 @@ def main() -> None:
     print(f"stream: {s['n']:,} targets in {dt:.1f} s ({s['n'] / dt:,.0f} solves/s, compilation "
           f"included), {s['chunks']} chunks, success {100 * s['solved'] / s['n']:.3f} %")
     print(f"peak RSS of the stream process (VmHWM): {s['rss_mb']:,.0f} MB; result "
-          f"{os.path.getsize(out) / 1e6:,.0f} MB; load {os.getloadavg()[0]:.2f}")
+          f"{os.path.getsize(out) / 1e6:,.0f} MB; load {benchkit.load1():.2f}")
     pf = pq.ParquetFile(out)
     expect, solved = 0, 0
     for g in range(pf.metadata.num_row_groups):

@@ -1,6 +1,7 @@
 """benchmarks/bench_peers.py: the parts that need no roboticstoolbox (constraints file, the
-elementary-transform decomposition of a chain, the strict re-check, the install failure
-message), and, where roboticstoolbox is installed, the peer model and one ik_LM round trip."""
+elementary-transform decomposition of a chain, the result table, the install failure
+message), and, where roboticstoolbox is installed, the peer model and one ik_LM round trip.
+The strict re-check is benchkit.recheck (test_benchkit.py)."""
 
 import importlib.metadata
 import importlib.util
@@ -98,52 +99,17 @@ def test_segments_of_a_tree_follow_the_end_effector_path(bp):
         np.testing.assert_allclose(bp.segments_fk(items, q[:, joints]), ref, atol=1e-12)
 
 
-@pytest.fixture(scope="module")
-def puma_solved():
+def test_strict_check_allows_no_range_slack(bp):
+    """The re-check of both libraries' answers wants every limited joint within its limits
+    exactly (benchkit.recheck's default allows 1e-12)."""
     chain = jaxik.load_robot("puma")
-    T = np.asarray(jaxik.ee_poses(chain, chain.random_q((8,), seed=2)))[:, 0]
-    res = jaxik.solve(chain, T, config=jaxik.RECOMMENDED_CONFIG + "-STRICT")
-    return chain, T, res
-
-
-def test_strict_check_agrees_with_jaxik_on_its_own_results(bp, puma_solved):
-    chain, T, res = puma_solved
-    success = np.asarray(res.success)
-    assert success.sum() >= 4
-    chk = bp.strict_check(chain, np.asarray(res.q), T, success)
-    np.testing.assert_array_equal(chk["verified"], success)
-    ok = success
-    assert np.all(chk["pos_err"][ok] <= 1e-6) and np.all(chk["rot_err"][ok] <= 1e-6)
-    np.testing.assert_allclose(chk["pos_err"], np.asarray(res.pos_err), atol=1e-12)
-    np.testing.assert_allclose(chk["rot_err"], np.asarray(res.rot_err), atol=1e-9)
-
-
-def test_strict_check_rejects_wrong_answers(bp, puma_solved):
-    chain, T, _ = puma_solved
-    rep = np.ones(len(T), bool)
-    # every row verifies when q is the configuration that made the target ...
-    q_true = chain.random_q((8,), seed=2)
-    assert bp.strict_check(chain, q_true, T, rep)["verified"].all()
-    # ... but a success that was not reported never counts
-    rep_off = rep.copy()
-    rep_off[5] = False
-    assert not bp.strict_check(chain, q_true, T, rep_off)["verified"][5]
-    bad = q_true.copy()
-    T = T.copy()
-    bad[0, 0] += 1e-4                       # pose off by far more than 1e-6
-    bad[1] = np.nan                         # non-finite answer: a failure, not an exception
+    q = chain.random_q((2,), seed=2)
     lim = np.flatnonzero(np.asarray(chain.limited, bool))[0]
-    bad[2, lim] = chain.upper[lim] + 1e-9   # a limited joint just out of range ...
-    T[2] = np.asarray(jaxik.ee_poses(chain, bad[2]))[0]     # ... at its exact pose
-    unlimited = np.flatnonzero(~np.asarray(chain.limited, bool))
-    assert unlimited.size
-    bad[3, unlimited] += 2 * np.pi          # an unlimited joint a whole turn out: still fine
-    chk = bp.strict_check(chain, bad, T, rep)
-    assert list(chk["verified"][:4]) == [False, False, False, True]
-    assert chk["pos_err"][0] > 1e-6 and not chk["pose_ok"][0]
-    assert chk["pose_ok"][2] and not chk["in_range"][2]     # row 2 fails on the limit alone
-    assert not chk["finite"][1] and np.isinf(chk["pos_err"][1])
-    assert np.all(chk["verified"][4:])
+    q[0, lim] = chain.upper[lim] + 1e-13
+    T = np.asarray(jaxik.fk(chain, q))
+    chk = bp.recheck(chain, q, T, np.ones(2, bool), **bp.STRICT_CHECK)
+    assert chk["verified"].tolist() == [False, True] and chk["pose_ok"].all()
+    assert bp.recheck(chain, q, T)["verified"].all()
 
 
 def test_peer_model_and_ik_lm_round_trip(bp):
@@ -155,7 +121,7 @@ def test_peer_model_and_ik_lm_round_trip(bp):
     kw = dict(ilimit=30, slimit=100, tol=bp.DEFAULT_TOL, joint_limits=True, method="chan", k=1.0)
     q, ok, searches, iters, dt = bp.run_peer(ets.ik_LM, T, len(joints), joints, chain.dof, **kw)
     assert ok.all() and np.all(searches >= 1) and dt > 0
-    np.testing.assert_array_equal(bp.strict_check(chain, q, T, ok)["verified"], ok)
+    np.testing.assert_array_equal(bp.recheck(chain, q, T, ok, **bp.STRICT_CHECK)["verified"], ok)
 
 
 # ---------------------------------------------------------------------- parallel peer helpers
@@ -348,23 +314,25 @@ def test_tables_show_every_row_and_blank_missing_values(bp):
     rows = bp.add_ratios([_row("puma", "jaxik", 30000.0, first_call_s=4.234),
                           _row("puma", "rtb", 10000.0, workers=2, startup_s=2.5)], 2)
     cols = bp.table_columns(2)
-    names = [c for c, _ in cols]
+    names = [c[0] for c in cols]
     for want in ("success %", "verified %", "solves/s warm", "cold 1st call s",
                  "pool start-up s", "jaxik/ik_LM (2 workers)", "workers"):
         assert want in names
-    md = bp._fmt_table(rows, cols).splitlines()
+    # as main() writes peers.md and prints the table
+    md = bp.benchkit.format_markdown(cols, rows).splitlines()
     assert len(md) == 4 and md[1].count("---") == len(cols)
     cells = [c.strip() for c in md[2].strip("|").split("|")]
     got = dict(zip(names, cells))
     assert got["solves/s warm"] == "30000" and got["cold 1st call s"] == "4.23"
     assert got["jaxik/ik_LM (2 workers)"] == "3.00" and got["workers"] == ""
     assert got["pool start-up s"] == "" and got["jaxik/ik_LM (1 worker)"] == ""
+    assert got["false ok"] == "1" and got["robot"] == "puma"
     peer = dict(zip(names, [c.strip() for c in md[3].strip("|").split("|")]))
     assert peer["workers"] == "2" and peer["pool start-up s"] == "2.50"
     assert peer["cold 1st call s"] == ""
-    text = bp.text_table(rows, cols).splitlines()
-    assert len(text) == 3 and text[0].startswith("robot")
-    assert "30000" in text[1] and "3.00" in text[1] and "2.50" in text[2]
+    text = bp.benchkit.format_table(cols, rows).splitlines()
+    assert len(text) == 4 and text[0].startswith("robot") and set(text[1]) == {"-"}
+    assert "30000" in text[2] and "3.00" in text[2] and "2.50" in text[3]
 
 
 def test_parallel_ik_lm_pool_round_trip(monkeypatch):
@@ -383,5 +351,5 @@ def test_parallel_ik_lm_pool_round_trip(monkeypatch):
     assert out["seconds"] > 0 and out["q"].shape == (6, len(joints))
     q = np.zeros((6, chain.dof))
     q[:, joints] = out["q"]
-    chk = mod.strict_check(chain, q, T, out["success"])
+    chk = mod.recheck(chain, q, T, out["success"], **mod.STRICT_CHECK)
     assert out["success"].all() and chk["verified"].all()

@@ -1,12 +1,12 @@
-"""benchmarks/bench_solve.py: its statistics, table layout, argument handling, the start-up
-child's environment, the re-check of claimed successes against poses perturbed by known
-amounts, and one tiny end-to-end run of the defaults table (no timing is asserted)."""
+"""benchmarks/bench_solve.py: its statistics, argument handling, the start-up child's
+environment, the table runners by name, the printed / CSV table output, and one tiny
+end-to-end run of the defaults table (no timing is asserted). Its helpers (targets, re-check,
+timing, tables) are benchmarks/benchkit.py's, tested in test_benchkit.py."""
 
 import csv
 import importlib.util
 import os
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,11 +22,6 @@ def bs():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
-
-
-def _rot_z(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def test_latency_stats_match_sorted_order_statistics(bs):
@@ -47,21 +42,6 @@ def test_scaling_sizes(bs):
     assert bs.scaling_sizes(1000000) == [1000, 10000, 100000, 1000000]
     with pytest.raises(ValueError, match="scaling_max"):
         bs.scaling_sizes(999)
-
-
-def test_format_table_aligns_columns(bs):
-    cols = [("robot", ""), ("n", "d"), ("solves/s", ",.0f"), ("load", ".2f")]
-    text = bs.format_table(cols, [("puma", 5, 12345.6, 1.5), ("pr2_right_arm", 10000, 7.0,
-                                                               float("nan"))])
-    lines = text.splitlines()
-    assert lines[0].split() == ["robot", "n", "solves/s", "load"]
-    assert set(lines[1]) == {"-"} and len(lines[1]) == len(lines[0])
-    assert lines[2].split() == ["puma", "5", "12,346", "1.50"]
-    assert lines[3].split() == ["pr2_right_arm", "10000", "7", "nan"]
-    # text left-aligned, numbers right-aligned: every column ends at the same offset
-    assert lines[2].index("5 ") + 1 == lines[3].index("10000 ") + len("10000")
-    assert lines[2].endswith("1.50") and lines[3].endswith(" nan")
-    assert lines[2].startswith("puma ") and lines[3].startswith("pr2_right_arm ")
 
 
 def test_csv_path(bs):
@@ -100,35 +80,24 @@ def test_startup_env_has_no_caches_and_this_checkout_first(bs, tmp_path):
     compile(bs.STARTUP_CHILD, "<startup child>", "exec")
 
 
-def test_verify_against_known_perturbations(bs):
-    chain = jaxik.load_robot("puma")
-    q = chain.random_q((6,), seed=11)
-    T = np.asarray(jaxik.fk(chain, q)).copy()
-    # targets moved by known amounts from the exact pose of q
-    T[1, :3, 3] += np.array([0.54e-6, 0.0, 0.72e-6])        # 0.9e-6 m: passes
-    T[2, :3, 3] += np.array([0.0, 1.5e-6, 0.0])             # 1.5e-6 m: fails
-    T[3, :3, :3] = T[3, :3, :3] @ _rot_z(2e-6)               # 2e-6 rad: fails at 1e-6 rad
-    T[4, :3, :3] = T[4, :3, :3] @ _rot_z(0.5e-6)             # passes
-    claimed = np.array([True, True, True, True, True, False])
-    v = bs.verify(chain, T, SimpleNamespace(q=q, success=claimed))
-    assert v["passes"].tolist() == [True, True, False, False, True, True]
-    assert v["verified"].tolist() == (v["passes"] & claimed).tolist()
-    assert not v["verified"][5]                              # not claimed: never verified
-    assert v["false"] == int(np.sum(claimed & ~v["passes"]))
-    assert v["false"] == 2
-    # looser tolerances accept the 2e-6 rad and 1.5e-6 m targets
-    loose = bs.verify(chain, T, SimpleNamespace(q=q, success=claimed), 5e-6, 5e-6)
-    assert loose["passes"].all() and loose["false"] == 0
-    # a limited joint outside its limits fails although the pose is exact
-    lim = np.flatnonzero(np.asarray(chain.limited, bool))
-    qo = q.copy()
-    qo[0, lim[0]] = np.asarray(chain.upper)[lim[0]] + 0.1
-    To = np.asarray(jaxik.fk(chain, qo))
-    vo = bs.verify(chain, To, SimpleNamespace(q=qo, success=np.ones(6, bool)))
-    assert vo["passes"].tolist() == [False] + [True] * 5 and vo["false"] == 1
-    assert vo["pose_ok"].all() and vo["false_range"] == 1
-    assert vo["range_excess"] == pytest.approx(0.1, abs=1e-12)
-    assert v["false_range"] == 0 and v["range_excess"] == 0.0
+def test_every_table_has_a_runner(bs):
+    assert set(bs.RUNNERS) == set(bs.TABLES)
+    assert set(bs.DEFAULT_TABLES) <= set(bs.TABLES)
+
+
+def test_emit_prints_the_table_and_writes_its_csv_rows(bs, tmp_path, capsys):
+    args = bs.parse_args(["--csv", str(tmp_path / "run")])
+    cols = [("robot", ""), ("success %", ".1f"), ("speedup", lambda v: f"{v:.1f}x")]
+    bs.emit(args, "baseline", "baseline table", cols, ["robot", "success", "speedup"],
+            [("puma", 97.5, 12.25)], csv_rows=[("puma", 0.975, 12.25)])
+    out = capsys.readouterr().out.splitlines()
+    assert out[1] == "baseline table"
+    assert out[2].split() == ["robot", "success", "%", "speedup"]
+    assert out[4].split() == ["puma", "97.5", "12.2x"]
+    with open(tmp_path / "run_baseline.csv") as f:
+        assert list(csv.reader(f)) == [["robot", "success", "speedup"],
+                                       ["puma", "0.975", "12.25"]]
+    assert out[-1] == f"(written {tmp_path / 'run_baseline.csv'})"
 
 
 def test_defaults_table_end_to_end(bs, tmp_path, capsys):

@@ -30,25 +30,26 @@ solved targets. Progress on stderr, the table on stdout, CSV and markdown to
 from __future__ import annotations
 
 import argparse
-import csv
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-import jax
+HERE = Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:   # benchmarks/: benchkit, the shared helpers
+    sys.path.insert(0, str(HERE.parent))
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+import benchkit  # noqa: E402
 import jaxik  # noqa: E402
 from jaxik.multistart import default_seed_index, parse_strategy  # noqa: E402
 from jaxik.solvers.config import parse_config  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "out"
 ROBOTS = ("puma", "pa10", "pr2_right_arm", "exo", "panda", "ur5", "iiwa14")
 CRITERIA = ("thesis", "strict")
@@ -96,12 +97,8 @@ def _bank_seconds(chain, seeds: str) -> float:
 def measure(chain, T, setting: str, base: str, seeds: str, criterion: str) -> dict:
     key = _config(base, criterion)
     bank = _bank_seconds(chain, seeds)
-    t0 = time.perf_counter()
-    jaxik.solve_batch(chain, T, config=key, seeds=seeds)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    r = jaxik.solve_batch(chain, T, config=key, seeds=seeds)
-    wall = time.perf_counter() - t0
+    r, first, wall = benchkit.first_and_best(lambda: jaxik.solve_batch(chain, T, config=key,
+                                                                       seeds=seeds))
     ok = np.asarray(r.success, bool)
     n = len(ok)
     return dict(robot=chain.name, setting=setting, config=key, seeds=seeds, criterion=criterion,
@@ -113,32 +110,17 @@ def measure(chain, T, setting: str, base: str, seeds: str, criterion: str) -> di
                 max_rot_err_solved_rad=float(np.max(r.rot_err[ok])) if ok.any() else math.nan)
 
 
-HEADER = ["robot", "setting", "criterion", "success %", "in range %", "mean it", "solves/s",
-          "1st call s", "compile s", "max pos err", "max rot err"]
-
-
-def fmt_row(r: dict) -> list[str]:
-    return [r["robot"], r["setting"], r["criterion"], f"{r['success_pct']:.1f}",
-            f"{r['in_range_pct']:.1f}", f"{r['mean_iters']:.1f}", f"{r['solves_per_s']:.0f}",
-            f"{r['first_call_s']:.1f}", f"{r['compile_s']:.1f}",
-            f"{r['max_pos_err_solved_m']:.1e}", f"{r['max_rot_err_solved_rad']:.1e}"]
-
-
-def machine_line() -> str:
-    la = os.getloadavg()
-    return (f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
-            f"{platform.python_implementation()} {platform.python_version()}, jax "
-            f"{jax.__version__}, jaxik {jaxik.__version__}, devices {jax.devices()}, load "
-            f"average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
+#: the printed and markdown table: (header, format spec, row key)
+TABLE = [("robot", ""), ("setting", ""), ("criterion", ""),
+         ("success %", ".1f", "success_pct"), ("in range %", ".1f", "in_range_pct"),
+         ("mean it", ".1f", "mean_iters"), ("solves/s", ".0f", "solves_per_s"),
+         ("1st call s", ".1f", "first_call_s"), ("compile s", ".1f", "compile_s"),
+         ("max pos err", ".1e", "max_pos_err_solved_m"),
+         ("max rot err", ".1e", "max_rot_err_solved_rad")]
 
 
 def write_outputs(rows, out: Path, info: dict) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "best_settings.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in COLUMNS})
+    benchkit.write_csv(out / "best_settings.csv", COLUMNS, rows)
     lines = [
         "# jaxik's recommended settings for pose projection",
         "",
@@ -155,10 +137,8 @@ def write_outputs(rows, out: Path, info: dict) -> None:
         f"Load at end: {info['load_end']}. The machine is shared: solves/s and compile times "
         "carry the noise of the other jobs that ran at the same time.",
         "",
-        "| " + " | ".join(HEADER) + " |",
-        "|" + "---|" * len(HEADER),
+        benchkit.format_markdown(TABLE, rows),
     ]
-    lines += ["| " + " | ".join(fmt_row(r)) + " |" for r in rows]
     lines += [
         "",
         "Columns: `mean it` iterations per target summed over its trials; `solves/s` N / wall "
@@ -195,14 +175,14 @@ def main(argv=None) -> int:
     if not a.no_test10:
         settings.append(("test10", TEST10_CONFIG, TEST10_SEEDS))
     info = dict(rec_config=jaxik.RECOMMENDED_CONFIG, rec_seeds=jaxik.RECOMMENDED_SEEDS, n=n,
-                seed=a.seed, machine_start=machine_line())
+                seed=a.seed, machine_start=benchkit.machine_line())
     print(info["machine_start"])
     print(f"N={n}, recommended: {info['rec_config']} + seeds {info['rec_seeds']}; "
           f"test10: {TEST10_CONFIG} + seeds {TEST10_SEEDS}; float64")
     rows = []
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=a.seed)))
+        T = benchkit.random_targets(chain, n, a.seed)
         for setting, base, seeds in settings:
             for crit in criteria:
                 log(f"{name} {setting} {crit}: solving {n} targets")
@@ -210,14 +190,8 @@ def main(argv=None) -> int:
                 rows.append(r)
                 log(f"{name} {setting} {crit}: {r['success_pct']:.1f} % solved, "
                     f"{r['solves_per_s']:.0f} solves/s, first call {r['first_call_s']:.1f} s")
-    la = os.getloadavg()
-    info["load_end"] = f"{la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
-    widths = [max(len(h), 8) for h in HEADER]
-    widths[1] = max(widths[1], 11)
-    widths[0] = max(widths[0], 13)
-    print("  ".join(h.rjust(w) for h, w in zip(HEADER, widths)))
-    for r in rows:
-        print("  ".join(c.rjust(w) for c, w in zip(fmt_row(r), widths)))
+    info["load_end"] = " ".join(f"{x:.2f}" for x in benchkit.load_average())
+    print(benchkit.format_table(TABLE, rows))
     write_outputs(rows, a.out, info)
     log(f"wrote {a.out / 'best_settings.csv'}, {a.out / 'best_settings.md'}")
     return 0

@@ -7,11 +7,15 @@
 * :func:`run_config` / :func:`run_multistart`: one configuration over a target set, timed after
   the compile (:func:`timed`), summarised in the thesis's columns (:func:`summarize`);
 * :func:`verify`: every claimed success re-checked from the returned ``q`` with forward
-  kinematics by :func:`jaxik.metrics.success.recheck` (the one success criterion of jaxik, on
-  the parts the metric declares); a claim that fails the re-check is counted as a failure and
-  reported (``recheck_failed`` column and a log line);
+  kinematics by :func:`benchkit.recheck` (jaxik's success criterion, on the parts the metric
+  declares); a claim that fails the re-check is counted as a failure and reported
+  (``recheck_failed`` column and a log line);
 * :func:`write_table`: CSV + markdown under ``out/``; :func:`plt` and :func:`save_figure`:
   optional matplotlib figures.
+
+The helpers every benchmark shares (targets, re-check, compile counting, memory, machine
+line, tables) live in ``benchmarks/benchkit.py``; this module puts that folder on
+``sys.path``.
 
 Timing in a batched engine
 --------------------------
@@ -37,28 +41,26 @@ the standard error of the mean (``sd / sqrt(N)``), which is what the thesis's ta
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import math
-import os
 import pathlib
-import platform
 import sys
 import time
 from typing import Any, Callable
 
-import jax
-
-import jax.monitoring
-import numpy as np
-import pandas as pd
-
-import jaxik
-from jaxik.metrics.success import recheck
-from jaxik import solve_batch
-from jaxik.solvers import make_config
-
 HERE = pathlib.Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:   # benchmarks/: benchkit, the shared helpers
+    sys.path.insert(0, str(HERE.parent))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+import benchkit  # noqa: E402
+import jaxik  # noqa: E402
+from jaxik import solve_batch  # noqa: E402
+from jaxik.solvers import SolverConfig, make_config  # noqa: E402
+
 DEFAULT_OUT = HERE / "out"
 
 #: thesis manipulator names (6.1.4) -> jaxik robot names
@@ -78,37 +80,19 @@ COLUMNS = ["test", "key", "thesis_key", "robot", "setting", "n_targets", "succes
            "amortised_ms_per_target", "wall_s", "first_call_s"]
 
 
-# ---------------------------------------------------------------------- compile detection
-class _CompileCounter:
-    """Counts XLA backend compilations (``jax.monitoring`` events), so a timed call can tell
-    whether it compiled anything."""
-
-    def __init__(self):
-        self.n = 0
-        jax.monitoring.register_event_duration_secs_listener(self._on_event)
-
-    def _on_event(self, name, duration, **kwargs):
-        if name.endswith("backend_compile_duration"):
-            self.n += 1
-
-
-COMPILES = _CompileCounter()
-
-
+# ---------------------------------------------------------------------- timing
 def timed(fn: Callable[[], Any], max_calls: int = 4):
-    """Call ``fn`` until a call compiles nothing; return ``(result, wall_s, first_call_s,
-    warm)`` where ``wall_s`` is the time of the last call and ``warm`` says whether it
-    compiled nothing (False only when ``max_calls`` calls all compiled)."""
+    """Call ``fn`` until a call compiles nothing (:func:`benchkit.count_compiles`); return
+    ``(result, wall_s, first_call_s, warm)`` where ``wall_s`` is the time of the last call and
+    ``warm`` says whether it compiled nothing (False only when ``max_calls`` calls all
+    compiled)."""
     first = None
     for _ in range(max_calls):
-        n0 = COMPILES.n
-        t0 = time.perf_counter()
-        res = fn()
-        jax.block_until_ready(jax.tree_util.tree_leaves(res))
-        wall = time.perf_counter() - t0
+        with benchkit.count_compiles() as compiled:
+            res, wall = benchkit.timed_call(fn)
         if first is None:
             first = wall
-        if COMPILES.n == n0:
+        if compiled.count == 0:
             return res, wall, first, True
     return res, wall, first, False
 
@@ -147,27 +131,25 @@ def chain(robot: str):
 
 def targets(robot: str, n: int, seed: int = TARGET_SEED) -> np.ndarray:
     """RNDn (6.1.8): end-effector poses ``(n, 4, 4)`` of ``n`` uniform random in-limit
-    configurations of ``robot``, drawn with ``seed`` (float64)."""
+    configurations of ``robot``, drawn with ``seed`` (float64; :func:`benchkit.random_targets`,
+    kept for reuse across tests)."""
     key = (robot, int(n), int(seed))
     if key not in _TARGETS:
-        ch = chain(robot)
-        q = ch.random_q((int(n),), seed=seed)
-        T = np.asarray(jaxik.ee_poses(ch, jax.numpy.asarray(q, jax.numpy.float64)))
-        _TARGETS[key] = np.ascontiguousarray(T[:, 0])
+        _TARGETS[key] = benchkit.random_targets(chain(robot), n, seed)
     return _TARGETS[key]
 
 
 # ---------------------------------------------------------------------- statistics
 def verify(ch, T, res, config, **overrides) -> np.ndarray:
-    """Re-check every claimed success of ``res`` from its ``q``: forward kinematics and
-    :func:`jaxik.metrics.success.recheck` with the run's criterion, tolerances, metric,
-    end-effector and joint-range requirement (``config`` and ``overrides`` as given to the
-    solver). Returns the per-target booleans ``claimed & re-checked``."""
+    """Re-check every claimed success of ``res`` from its ``q``: :func:`benchkit.recheck`
+    (forward kinematics and jaxik's success criterion) with the run's criterion, tolerances,
+    metric, end-effector and joint-range requirement (``config`` and ``overrides`` as given to
+    the solver). Returns the per-target booleans ``claimed & re-checked``."""
     cfg = make_config(config, **overrides)
-    claimed = np.asarray(res.success, bool).reshape(-1)
-    ok = recheck(ch, np.asarray(res.q), np.asarray(T), cfg.criterion, cfg.pos_tol, cfg.rot_tol,
-                 metric=cfg.metric, ee=cfg.ee, require_in_range=cfg.in_range_required)
-    return claimed & np.asarray(ok, bool).reshape(-1)
+    return benchkit.recheck(ch, res.q, T, np.asarray(res.success, bool).reshape(-1),
+                            cfg.pos_tol, cfg.rot_tol, criterion=cfg.criterion,
+                            metric=cfg.metric, ee=cfg.ee,
+                            require_in_range=cfg.in_range_required)["verified"]
 
 
 def summarize(res, wall: float, first: float, verified=None) -> dict:
@@ -232,6 +214,9 @@ def run_config(ctx: Context, robot: str, config: str, n: int, **overrides):
                          verify(ch, T, res, config, **overrides))
 
 
+_CONFIG_FIELDS = frozenset(f.name for f in dataclasses.fields(SolverConfig))
+
+
 def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str, **kw):
     """Solve RNDn of ``robot`` with :func:`jaxik.multistart_solve` (``strategy`` such as
     ``"serial:3"`` or ``"kdtree:10"``); returns ``(IKResult, stats)``."""
@@ -239,8 +224,8 @@ def run_multistart(ctx: Context, robot: str, config: str, n: int, strategy: str,
     ch = chain(robot)
     res, wall, first, _ = timed(
         lambda: jaxik.multistart_solve(ch, T, strategy=strategy, config=config, **kw))
-    fields = {k: v for k, v in kw.items() if k not in ("bank", "seed", "round_iters",
-                                                        "iters_per_trial")}
+    # the re-check needs the configuration's fields only (not the start q0, the bank, ...)
+    fields = {k: v for k, v in kw.items() if k in _CONFIG_FIELDS}
     return res, _checked(ctx, robot, f"{config}@{strategy}", res, wall, first,
                          verify(ch, T, res, config, **fields))
 
@@ -253,17 +238,6 @@ def _checked(ctx: Context, robot: str, label: str, res, wall, first, verified) -
     return stats
 
 
-def rss_mb(field: str = "VmRSS") -> float:
-    """Resident memory of this process in MB (``VmHWM``: the peak), NaN where /proc has none."""
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith(field + ":"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
-
-
 #: compiled solvers are kept by jax for reuse across tests (Tests 2-5 and 7-10 share
 #: configurations); at ~50 MB per compiled configuration a full run would hold several GB,
 #: so the caches are dropped whenever the process grows beyond this
@@ -273,60 +247,17 @@ RSS_LIMIT_MB = 2500.0
 def release_memory(ctx: Context, force: bool = False) -> None:
     """Drop jax's compiled-code caches when the process holds more than
     :data:`RSS_LIMIT_MB` (or ``force``)."""
-    rss = rss_mb()
+    rss = benchkit.rss_mib()
     if force or rss > RSS_LIMIT_MB:
-        import ctypes
-        import gc
-
         jax.clear_caches()
-        gc.collect()
-        try:  # glibc keeps freed memory in its arenas unless asked to give it back
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
-        except (OSError, AttributeError):
-            pass
-        ctx.log(f"dropped jax caches at {rss:.0f} MB resident -> {rss_mb():.0f} MB")
+        benchkit.release_host_memory()
+        ctx.log(f"dropped jax caches at {rss:.0f} MB resident -> {benchkit.rss_mib():.0f} MB")
 
 
 # ---------------------------------------------------------------------- machine / output
 def machine_info() -> dict:
-    try:
-        load = os.getloadavg()
-    except OSError:
-        load = (float("nan"),) * 3
-    dev = jax.devices()[0]
-    return dict(
-        date=datetime.datetime.now().isoformat(timespec="seconds"),
-        platform=platform.platform(), processor=platform.processor() or platform.machine(),
-        cpu_count=os.cpu_count(), load_avg=[round(x, 2) for x in load],
-        python=platform.python_version(), jax=jax.__version__, numpy=np.__version__,
-        pandas=pd.__version__, jaxik=jaxik.__version__,
-        device=f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
-        x64=bool(jax.config.jax_enable_x64), peak_rss_mb=round(rss_mb("VmHWM")),
-    )
-
-
-def _fmt_cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if not math.isfinite(v):
-            return ""
-        if abs(v - round(v)) < 1e-9 and abs(v) < 1e9:
-            return f"{int(round(v))}"
-        a = abs(v)
-        return f"{v:.4f}" if a < 1 else f"{v:.3f}" if a < 100 else f"{v:.1f}"
-    return str(v)
-
-
-def markdown_table(df: pd.DataFrame, columns=None) -> str:
-    """A GitHub markdown table of ``df`` (no external dependency)."""
-    cols = list(df.columns if columns is None else [c for c in columns if c in df.columns])
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for _, r in df.iterrows():
-        cells = [_fmt_cell(r[c]).replace("|", "\\|") for c in cols]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    """:func:`benchkit.machine_info` with the pandas version."""
+    return benchkit.machine_info("pandas")
 
 
 TIMING_NOTE = (
@@ -337,7 +268,8 @@ TIMING_NOTE = (
     "`time_mean_ms`, `time_median_ms`, `time_mse` are per-target estimates iterations_i x "
     "avg_iter_time_ms. `it_mse` / `time_mse` are standard errors of the mean (sd / sqrt(N)), "
     "the thesis's \"MSE\". `success_pct` counts only claims that pass a forward-kinematics "
-    "re-check of the returned q (jaxik.metrics.success.recheck); `recheck_failed`: claims that "
+    "re-check of the returned q (benchkit.recheck: jaxik's FK and success criterion); "
+    "`recheck_failed`: claims that "
     "did not. `in_range_pct`: pose reached with every limited joint in range; "
     "`reached_pct`: pose reached (joint limits ignored); `success_pct`: the test's success "
     "definition. Working sets: all N targets at once; the tail is compacted to 256 lanes "
@@ -366,9 +298,18 @@ def write_table(ctx: Context, module, df: pd.DataFrame, elapsed: float) -> pathl
           "Settings: " + "; ".join(f"{k}: {v}" for k, v in module.settings(ctx).items()), "",
           TIMING_NOTE, "",
           "Machine: " + ", ".join(f"{k}={v}" for k, v in info["machine"].items()), "",
-          markdown_table(df, show)]
+          benchkit.frame_markdown(df, show) + "\n"]
     (ctx.out / f"{nn}.md").write_text("\n".join(md))
     return csv
+
+
+def write_report(ctx: Context, name: str, lines) -> pathlib.Path:
+    """A test's own report (markdown ``lines``) as ``ctx.out / name``; make_results.py merges
+    ``testNN_report.md`` into its section."""
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    path = ctx.out / name
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 # ---------------------------------------------------------------------- figures

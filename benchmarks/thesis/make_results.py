@@ -27,6 +27,11 @@ import sys
 import pandas as pd
 
 HERE = pathlib.Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:   # benchmarks/: benchkit (its table helpers need no jax)
+    sys.path.insert(0, str(HERE.parent))
+
+import benchkit  # noqa: E402
+
 TESTS = range(1, 14)
 
 #: quantities compared side by side, ("column", "header"); a column is shown when either side
@@ -88,10 +93,8 @@ def value_digits(column: str) -> int:
 
 
 def md_table(header, rows) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    for r in rows:
-        out.append("| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |")
-    return "\n".join(out) + "\n"
+    """:func:`benchkit.markdown_table` ending in a newline."""
+    return benchkit.markdown_table(header, rows) + "\n"
 
 
 def read_sections(path: pathlib.Path, pattern: str) -> dict:

@@ -42,13 +42,8 @@ and (with matplotlib) a PNG to ``--out`` (default ``benchmarks/thesis/out``).
 from __future__ import annotations
 
 import argparse
-import csv
-import ctypes
-import gc
 import json
 import math
-import os
-import platform
 import subprocess
 import sys
 import threading
@@ -56,6 +51,11 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+if str(HERE.parent) not in sys.path:   # benchmarks/: benchkit, the shared helpers
+    sys.path.insert(0, str(HERE.parent))
+
+import benchkit  # noqa: E402
+
 DEFAULT_OUT = HERE / "out"
 ROBOT = "pr2_right_arm"
 MODES = ("plain", "seeds")
@@ -69,14 +69,6 @@ def log(msg: str) -> None:
 
 
 # ---------------------------------------------------------------------- worker (subprocess)
-def _status_mb(field: str) -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(field + ":"):
-                return int(line.split()[1]) / 1024.0  # kB -> MiB
-    raise RuntimeError(f"{field} not in /proc/self/status")
-
-
 class _RssSampler:
     """Peak VmRSS while the ``with`` block runs, sampled every ``period`` seconds."""
 
@@ -87,11 +79,11 @@ class _RssSampler:
 
     def _loop(self):
         while not self._stop.is_set():
-            self.peak = max(self.peak, _status_mb("VmRSS"))
+            self.peak = max(self.peak, benchkit.rss_mib())
             self._stop.wait(self.period)
 
     def __enter__(self):
-        self.peak = _status_mb("VmRSS")
+        self.peak = benchkit.rss_mib()
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
         return self
@@ -99,37 +91,7 @@ class _RssSampler:
     def __exit__(self, *exc):
         self._stop.set()
         self._thread.join()
-        self.peak = max(self.peak, _status_mb("VmRSS"))
-
-
-def _trim() -> None:
-    gc.collect()
-    try:
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):  # not glibc: RSS may then include freed heap
-        pass
-
-
-class _CompileCounter:
-    """XLA compilations (and their trace + lower + compile seconds) while enabled, from the
-    ``/jax/core/compile/*`` duration events of ``jax.monitoring``."""
-
-    EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
-              "/jax/core/compile/jaxpr_to_mlir_module_duration",
-              "/jax/core/compile/backend_compile_duration")
-
-    def __init__(self):
-        import jax
-
-        self.on = False
-        self.count = 0
-        self.seconds = 0.0
-        jax.monitoring.register_event_duration_secs_listener(self._listen)
-
-    def _listen(self, event, duration, **kwargs):
-        if self.on and event in self.EVENTS:
-            self.seconds += duration
-            self.count += event == self.EVENTS[-1]
+        self.peak = max(self.peak, benchkit.rss_mib())
 
 
 def worker(mode: str, n: int, seed: int) -> dict:
@@ -144,23 +106,21 @@ def worker(mode: str, n: int, seed: int) -> dict:
     kw = dict(config=jaxik.RECOMMENDED_CONFIG)
     if mode == "seeds":
         kw["seeds"] = jaxik.RECOMMENDED_SEEDS
-    T = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed)))
-    T_warm = np.asarray(jaxik.fk(chain, chain.random_q((n,), seed=seed + 1)))
+    T = benchkit.random_targets(chain, n, seed)
+    T_warm = benchkit.random_targets(chain, n, seed + 1)
     log(f"{mode} N={n}: first call (compiles)")
     t0 = time.perf_counter()
     jaxik.solve_batch(chain, T_warm, **kw)
     first = time.perf_counter() - t0
     del T_warm
-    _trim()
-    rss_before = _status_mb("VmRSS")
+    benchkit.release_host_memory()
+    rss_before = benchkit.rss_mib()
     log(f"{mode} N={n}: first call {first:.1f} s; timed call")
-    compiles = _CompileCounter()
     with _RssSampler() as mem:
-        compiles.on = True
-        t0 = time.perf_counter()
-        r = jaxik.solve_batch(chain, T, **kw)
-        wall = time.perf_counter() - t0
-        compiles.on = False
+        with benchkit.count_compiles() as compiles:
+            t0 = time.perf_counter()
+            r = jaxik.solve_batch(chain, T, **kw)
+            wall = time.perf_counter() - t0
     run = max(wall - compiles.seconds, 1e-9)
     io_bytes = T.nbytes + sum(np.asarray(v).nbytes for v in r[:9])
     return dict(mode=mode, n=n, wall_s=wall, compiles=compiles.count,
@@ -169,7 +129,7 @@ def worker(mode: str, n: int, seed: int) -> dict:
                 success_pct=100.0 * float(np.mean(r.success)),
                 mean_iters=float(np.mean(r.iterations)), first_call_s=first,
                 rss_before_mb=rss_before, peak_delta_mb=mem.peak - rss_before,
-                hwm_mb=_status_mb("VmHWM"), io_mb=io_bytes / 2**20)
+                hwm_mb=benchkit.peak_rss_mib(), io_mb=io_bytes / 2**20)
 
 
 # ---------------------------------------------------------------------- driver
@@ -197,38 +157,18 @@ def exponent(rows: list[dict], n_min: int = 1000) -> float:
     return sum((x - mx) * (y - my) for x, y in pts) / sxx
 
 
-def machine_line() -> str:
-    import jax
-
-    import jaxik
-
-    la = os.getloadavg()
-    return (f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, "
-            f"{platform.python_implementation()} {platform.python_version()}, jax "
-            f"{jax.__version__}, jaxik {jaxik.__version__}, devices {jax.devices()}, load "
-            f"average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
-
-
-def fmt_row(r: dict) -> list[str]:
-    return [r["mode"], f"{r['n']:d}", f"{r['wall_s']:.3f}", f"{r['compiles']:d}",
-            f"{r['compile_s']:.2f}", f"{r['solves_per_s']:.0f}", f"{r['solves_per_s_run']:.0f}",
-            f"{r['us_per_solve']:.1f}", f"{r['success_pct']:.2f}", f"{r['mean_iters']:.2f}",
-            f"{r['first_call_s']:.1f}", f"{r['rss_before_mb']:.0f}", f"{r['peak_delta_mb']:.1f}",
-            f"{r['hwm_mb']:.0f}", f"{r['io_mb']:.1f}"]
-
-
-HEADER = ["mode", "N", "wall s", "compiles", "compile s", "solves/s", "run solves/s",
-          "us/solve", "success %", "mean it",
-          "1st call s", "RSS before MiB", "peak delta MiB", "VmHWM MiB", "I/O MiB"]
+#: the printed and markdown table: (header, format spec, row key)
+TABLE = [("mode", ""), ("N", "d", "n"), ("wall s", ".3f", "wall_s"), ("compiles", "d"),
+         ("compile s", ".2f", "compile_s"), ("solves/s", ".0f", "solves_per_s"),
+         ("run solves/s", ".0f", "solves_per_s_run"), ("us/solve", ".1f", "us_per_solve"),
+         ("success %", ".2f", "success_pct"), ("mean it", ".2f", "mean_iters"),
+         ("1st call s", ".1f", "first_call_s"), ("RSS before MiB", ".0f", "rss_before_mb"),
+         ("peak delta MiB", ".1f", "peak_delta_mb"), ("VmHWM MiB", ".0f", "hwm_mb"),
+         ("I/O MiB", ".1f", "io_mb")]
 
 
 def write_outputs(rows, out: Path, info: dict) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "scaling.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in COLUMNS})
+    benchkit.write_csv(out / "scaling.csv", COLUMNS, rows)
     lines = [
         "# solve_batch scaling with the number of targets",
         "",
@@ -239,10 +179,8 @@ def write_outputs(rows, out: Path, info: dict) -> None:
         f"Load at end: {info['load_end']}. The machine is shared: wall times carry the noise "
         "of the other jobs that ran at the same time.",
         "",
-        "| " + " | ".join(HEADER) + " |",
-        "|" + "---|" * len(HEADER),
+        benchkit.format_markdown(TABLE, rows),
     ]
-    lines += ["| " + " | ".join(fmt_row(r)) + " |" for r in rows]
     lines += ["", "Exponent of the run time (wall - compile) vs N (least-squares slope in "
               "log-log, N >= 1000; 1.0 = linear):", ""]
     for mode, e in info["exponents"].items():
@@ -318,10 +256,14 @@ def main(argv=None) -> int:
     if max_n < 100:
         ap.error("--max-n must be at least 100")
     ns = [10 ** k for k in range(2, 12) if 10 ** k <= max_n]
+    import jax
+
     import jaxik
 
+    jax.config.update("jax_enable_x64", True)   # as in the workers, for the machine line
+
     info = dict(config=jaxik.RECOMMENDED_CONFIG, seeds=jaxik.RECOMMENDED_SEEDS, seed=a.seed,
-                machine_start=machine_line())
+                machine_start=benchkit.machine_line())
     print(info["machine_start"])
     print(f"robot {ROBOT}, config {info['config']}, seeds {info['seeds']}, float64, N {ns}")
     rows = []
@@ -333,12 +275,8 @@ def main(argv=None) -> int:
                 f"{r['compile_s']:.2f} s), {r['solves_per_s']:.0f} solves/s, "
                 f"{r['success_pct']:.2f} % solved, peak delta {r['peak_delta_mb']:.1f} MiB")
     info["exponents"] = {m: exponent([r for r in rows if r["mode"] == m]) for m in modes}
-    la = os.getloadavg()
-    info["load_end"] = f"{la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
-    widths = [max(len(h), 9) for h in HEADER]
-    print("  ".join(h.rjust(w) for h, w in zip(HEADER, widths)))
-    for r in rows:
-        print("  ".join(c.rjust(w) for c, w in zip(fmt_row(r), widths)))
+    info["load_end"] = " ".join(f"{x:.2f}" for x in benchkit.load_average())
+    print(benchkit.format_table(TABLE, rows))
     for m, e in info["exponents"].items():
         print(f"exponent of run time (wall - compile) vs N ({m}, N >= 1000): {e:.3f}")
     write_outputs(rows, a.out, info)

@@ -12,11 +12,11 @@ base's y-z plane (the other reading of the unspecified board frame).
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pandas as pd
 
+import benchkit
 import common
 import jaxik
 from jaxik import control
@@ -81,14 +81,7 @@ def run(ctx) -> pd.DataFrame:
         cfg = control.ControlConfig(**spec["config"])
         call = lambda: control.track(arm, P, q0, dt=dt, relative=spec["relative"],  # noqa: E731
                                      qdot_max=QDOT_MAX, config=cfg)
-        t0 = time.perf_counter()
-        tr = call()
-        tr.q.block_until_ready()
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        tr = call()
-        tr.q.block_until_ready()
-        wall = time.perf_counter() - t0
+        tr, first, wall = benchkit.first_and_best(call)
         _TRAJ[name] = (tr, dt)
         rows.append(_stats(name, tr, dt, arm, wall, first))
         ctx.log(f"test 11: {name}: max pos err {rows[-1]['pos_err_max_m']:.3g} m, "
@@ -98,24 +91,31 @@ def run(ctx) -> pd.DataFrame:
     return df
 
 
+def _pct(v):
+    return f"{v:.1f}%"
+
+
+#: the report's table: (header, format spec, column)
+REPORT = [("run", "", "key"), ("max pos err (m)", ".2e", "pos_err_max_m"),
+          ("mean pos err (m)", ".2e", "pos_err_mean_m"),
+          ("max rot err (deg)", ".3g", "rot_err_max_deg"),
+          ("samples in 10 mm/1 deg", _pct, "thesis_ok_pct"),
+          ("samples in 1e-6 m and 1e-6 rad", _pct, "strict_1e6_pct"),
+          ("samples in 1e-6 m", _pct, "pos_1e6_pct"),
+          ("max joint speed (rad/s)", ".3f", "max_step_speed"),
+          ("max joint acc (rad/s^2)", ".1f", "max_step_acc"), ("locked", "", "locked"),
+          ("joint ranges (deg)", "", "joint_ranges_deg")]
+
+
 def _report(ctx, df):
     lines = ["## Test 11: trajectory projection (S-figure, thesis 6.3)", "",
              "Thesis (6.3, Figs. 6.17-6.19): PR2 left arm, JPI + VJM(TM) + GPM(Zghal), off-line; "
              "result only qualitative: \"the joint profiles are smooth and have no gaps or "
              "excessive jumps\". Board frame and numbers not given.", "",
-             "| run | max pos err (m) | mean pos err (m) | max rot err (deg) | samples in 10 mm/1 deg | "
-             "samples in 1e-6 m and 1e-6 rad | samples in 1e-6 m | max joint speed (rad/s) | "
-             "max joint acc (rad/s^2) | locked | joint ranges (deg) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for _, r in df.iterrows():
-        lines.append(f"| {r.key} | {r.pos_err_max_m:.2e} | {r.pos_err_mean_m:.2e} | "
-                     f"{r.rot_err_max_deg:.3g} | {r.thesis_ok_pct:.1f}% | {r.strict_1e6_pct:.1f}% | "
-                     f"{r.pos_1e6_pct:.1f}% | {r.max_step_speed:.3f} | {r.max_step_acc:.1f} | "
-                     f"{r.locked} | {r.joint_ranges_deg} |")
+             benchkit.format_markdown(REPORT, df.to_dict("records"))]
     lines += ["", "Joint speed and acceleration: finite differences of the 839 samples "
               "(the steps are limited to qdot_max dt = 0.01 rad)."]
-    ctx.out.mkdir(parents=True, exist_ok=True)
-    (ctx.out / "test11_report.md").write_text("\n".join(lines) + "\n")
+    common.write_report(ctx, "test11_report.md", lines)
 
 
 def figures(ctx, df):

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pandas as pd
 
+import benchkit
 import common
 import jaxik
 from jaxik import control
@@ -51,14 +51,7 @@ def _one(ctx, arm, T_goal, q0, alg, metric):
     cfg = control.GENERATE_CONFIG.replace(inverse=alg, metric=f"DiCaCo+{metric}")
     call = lambda: control.generate(arm, T_goal, q0, dt=DT, qdot_max=QDOT_MAX,  # noqa: E731
                                     qddot_max=QDDOT_MAX, config=cfg, n_samples=N_SAMPLES)
-    t0 = time.perf_counter()
-    g = call()
-    g.q.block_until_ready()
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    g = call()
-    g.q.block_until_ready()
-    wall = time.perf_counter() - t0
+    g, first, wall = benchkit.first_and_best(call)
     k = int(g.steps)
     q = np.asarray(g.q)
     q_write = posture(arm, "writing")
@@ -100,6 +93,17 @@ def run(ctx) -> pd.DataFrame:
     return df
 
 
+#: the report's table: (header, format spec, column)
+REPORT = [("run", "", "setting"), ("reached", "", "reached"), ("steps", "", "steps"),
+          ("duration (s)", ".3f", "duration_s"), ("time stretch", ".3f", "time_stretch"),
+          ("final pos err (m)", ".1e", "final_pos_err_m"),
+          ("final rot err (deg)", ".2e", "final_rot_err_deg"),
+          ("max speed (rad/s)", ".3f", "max_speed"), ("max acc (rad/s^2)", ".1f", "max_acc"),
+          ("displacement bound (s)", ".3f", "displacement_bound_s"),
+          ("ends at printed writing q", "", "ends_at_printed_writing"),
+          ("end q (deg)", "", "end_q_deg")]
+
+
 def _report(ctx, df):
     lines = ["## Test 12: trajectory generation (praying -> writing, thesis 6.4)", "",
              "Thesis: PR2 left arm, qdot_max 1 rad/s, qddot_max 100 rad/s^2; 6.4.1 JPI, 6.4.2 "
@@ -107,19 +111,10 @@ def _report(ctx, df):
              "eight metrics, \"DiNoQu gives the shortest time\" (Fig. 6.24, metrics not listed). "
              f"Any trajectory ending at the printed writing q needs >= {WRIST_ROLL_BOUND} s "
              "(wrist roll).", "",
-             "| run | reached | steps | duration (s) | time stretch | final pos err (m) | "
-             "final rot err (deg) | max speed (rad/s) | max acc (rad/s^2) | displacement bound (s) | "
-             "ends at printed writing q | end q (deg) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for _, r in df.iterrows():
-        lines.append(f"| {r.setting} | {r.reached} | {r.steps} | {r.duration_s:.3f} | "
-                     f"{r.time_stretch:.3f} | {r.final_pos_err_m:.1e} | {r.final_rot_err_deg:.2e} | "
-                     f"{r.max_speed:.3f} | {r.max_acc:.1f} | {r.displacement_bound_s:.3f} | "
-                     f"{r.ends_at_printed_writing} | {r.end_q_deg} |")
+             benchkit.format_markdown(REPORT, df.to_dict("records"))]
     lines += ["", "max speed / acc: the spline evaluated at every sample and every midpoint "
               "(the exact maxima over the whole spline are in testNN.csv via the Trajectory)."]
-    ctx.out.mkdir(parents=True, exist_ok=True)
-    (ctx.out / "test12_report.md").write_text("\n".join(lines) + "\n")
+    common.write_report(ctx, "test12_report.md", lines)
 
 
 def figures(ctx, df):

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+import benchkit
 import common
 import jaxik
 from jaxik.analytic import pr2
@@ -61,19 +62,11 @@ def _fmt(q):
     return "(" + ", ".join(f"{v:.1f}" for v in np.rad2deg(q)) + ")"
 
 
-def _rot_err(Ra, Rb):
-    c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
-    return np.arccos(np.clip(c, -1, 1))
-
-
-def recheck(ch, q, T):
-    """Per-target: the FK of ``q`` within the tolerances and the joints within the limits."""
-    Tq = np.asarray(jaxik.fk(ch, np.asarray(q)))
-    pe = np.linalg.norm(Tq[..., :3, 3] - T[..., :3, 3], axis=-1)
-    re = _rot_err(Tq[..., :3, :3], T[..., :3, :3])
-    lim = np.asarray(ch.limited)
-    inr = np.all(((q >= ch.lower - 1e-9) & (q <= ch.upper + 1e-9)) | ~lim, -1)
-    return (pe <= POS_TOL) & (re <= ROT_TOL) & inr
+def recheck(ch, q, T, claimed=None):
+    """Per target: claimed (default: every target) and the FK of ``q`` within POS_TOL /
+    ROT_TOL (position distance, rotation angle) with the joints within the limits (+- 1e-9)
+    (:func:`benchkit.recheck`)."""
+    return benchkit.recheck(ch, q, T, claimed, POS_TOL, ROT_TOL, range_tol=1e-9)["verified"]
 
 
 # ---------------------------------------------------------------------- Table 6.5
@@ -243,12 +236,11 @@ def _speed(ctx, rows, report):
     s = ctx.pick(FULL, QUICK)
     N = s["n_speed"]
     ch = common.chain("PR2ARM")
-    q_true = ch.random_q((N,), seed=common.TARGET_SEED)
-    T = np.asarray(jaxik.fk(ch, q_true))
+    q_true, T = benchkit.random_targets(ch, N, common.TARGET_SEED, return_q=True)
     P = pr2.arm_params(ch)
     Tj, phij = jnp.asarray(T), jnp.asarray(q_true[:, 0])
     (qa, found), w1, f1, _ = common.timed(lambda: _closed_form_given_phi(Tj, phij, P))
-    ok1 = recheck(ch, np.asarray(qa), T) & np.asarray(found)
+    ok1 = recheck(ch, qa, T, found)
     def grid():   # pieces of 8192 targets (256 candidates each), padded: one compiled shape
         out = []
         for a in range(0, N, 8192):
@@ -262,7 +254,7 @@ def _speed(ctx, rows, report):
     q2 = starts[:, 0]
     ok2 = recheck(ch, q2, T)
     res, w3, f3, _ = common.timed(lambda: jaxik.solve_batch(ch, T), max_calls=2)
-    ok3 = recheck(ch, np.asarray(res.q), T) & np.asarray(res.success)
+    ok3 = recheck(ch, res.q, T, res.success)
     table = [("closed form, phi given (8 branches)", w1, f1, ok1),
              ("closed form, grid of 32 phi (analytic seeding)", w2, f2, ok2),
              ("jaxik.solve_batch, default config", w3, f3, ok3)]
@@ -286,8 +278,7 @@ def _orr_vs_gpm(ctx, rows, report):
     s = ctx.pick(FULL, QUICK)
     n = s["n_orr"]
     mg = jaxik.load_robot("pr2_right_arm_magiks")
-    q = mg.random_q((n,), seed=common.TARGET_SEED + 13)
-    Tg = np.asarray(jaxik.fk(mg, q))
+    q, Tg = benchkit.random_targets(mg, n, common.TARGET_SEED + 13, return_q=True)
     Tw = np.asarray(pr2.fk_wrist(q, chain=mg))
     q0 = np.broadcast_to(mg.lower + 0.3 * (mg.upper - mg.lower), q.shape)
     w, mid = (np.asarray(a) for a in pr2.midrange_weights(mg))
@@ -304,8 +295,8 @@ def _orr_vs_gpm(ctx, rows, report):
     cfg = "JPI-GPM-ReOrVe(IDTY)-MNI200"
     gres, wg, fg, _ = common.timed(lambda: jaxik.solve_batch(mg, Tg, q0=q0, config=cfg,
                                                             pos_tol=POS_TOL, rot_tol=ROT_TOL))
-    ok_o = recheck(mg, np.asarray(res.q), Tg)
-    ok_g = recheck(mg, np.asarray(gres.q), Tg) & np.asarray(gres.success)
+    ok_o = recheck(mg, res.q, Tg)
+    ok_g = recheck(mg, gres.q, Tg, gres.success)
     go, gg = g(np.asarray(res.q)), g(np.asarray(gres.q))
     both = ok_o & ok_g
     rows += [dict(section="orr_vs_gpm", key="g_orr_mean", jaxik=go[ok_o].mean(),
@@ -344,8 +335,7 @@ def run(ctx) -> pd.DataFrame:
     for part in (_table, _free, _speed, _orr_vs_gpm):
         ctx.log(f"test 13: {part.__name__.strip('_')}")
         part(ctx, rows, report)
-    ctx.out.mkdir(parents=True, exist_ok=True)
-    (ctx.out / "test13_report.md").write_text("\n".join(report) + "\n")
+    common.write_report(ctx, "test13_report.md", report)
     df = pd.DataFrame(rows)
     df.insert(0, "test", TEST)
     return df
