@@ -76,3 +76,22 @@ def test_the_default_folder_follows_the_environment(monkeypatch, tmp_path):
     assert cache.default_cache_dir() == os.path.join(str(tmp_path / "xdg"), "jaxik", "xla")
     with pytest.raises(ValueError, match="min_compile_time_s"):
         cache.enable_compilation_cache(tmp_path, min_compile_time_s=-1)
+
+
+def test_the_command_line_keeps_its_programs_by_default(tmp_path):
+    """``jaxik solve`` uses the cache in the user's cache folder; ``--no-compile-cache``
+    leaves it alone."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    env.pop("JAXIK_CACHE_DIR", None)
+    env.pop("JAXIK_NO_COMPILE_CACHE", None)
+    env["XDG_CACHE_HOME"] = str(tmp_path / "on")
+    cmd = [sys.executable, "-m", "jaxik.cli", "solve", "--robot", "puma", "--random", "4"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    folder = tmp_path / "on" / "jaxik" / "xla"
+    assert folder.is_dir() and len(list(folder.iterdir())) >= 1
+    env["XDG_CACHE_HOME"] = str(tmp_path / "off")
+    proc = subprocess.run([sys.executable, "-m", "jaxik.cli", "--no-compile-cache"] + cmd[3:],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert not (tmp_path / "off").exists()

@@ -16,6 +16,7 @@ import jaxik
 import reference
 from jaxik import control
 from jaxik.control import api as control_api
+from jaxik.control import arguments as control_args
 from jaxik.control import spline
 from jaxik.robots import posture
 
@@ -453,7 +454,7 @@ def test_poses_and_start_are_checked_as_solve_checks_targets(arm):
     assert fixed[3] == arm.lower[3] and np.array_equal(np.delete(fixed, 3), np.delete(near, 3))
     np.testing.assert_array_equal(np.asarray(control_api.check_start(arm, q0)), q0)
     six = np.round(np.asarray(jaxik.fk(arm, q0)), 6)  # |R^T R - I| ~ 1e-6: still a pose
-    assert control_api._poses(np.stack([six, six]), "poses").shape == (2, 4, 4)
+    assert control_args.check_poses(np.stack([six, six]), "poses").shape == (2, 4, 4)
     bad = P.copy()
     bad[2, :3, :3] *= 3
     with pytest.raises(ValueError, match=r"index \(2,\)"):   # the path relative to the start

@@ -43,7 +43,7 @@ res = D.solve_sharded(chain, Ts)
 jax.block_until_ready(res)
 again = D.solve_sharded(chain, jax.device_put(T[::-1].copy(), sh))   # new values: no retrace
 jax.block_until_ready(again)
-traces = D.TRACE_COUNT["sharded"]
+traces = jaxik.memo.TRACES["distributed.sharded"]
 api = jaxik.solve(chain, Ts)          # the public entry hands sharded targets over
 api_devices = jaxik.solve_batch(chain, T, devices=devs[:2], chunk_size=%d)
 info = dict(n_devices=len(devs), traces=traces,

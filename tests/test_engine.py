@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import jaxik
+from jaxik.memo import trace_counts
 from jaxik import multistart as ms
 from jaxik.kdtree import build_seed_index, seed_bank
 from jaxik.multistart import api as ms_api
@@ -112,19 +113,19 @@ def test_no_recompile_for_seed_round_iters_iters_per_trial_targets(puma):
     chain, T, _ = puma
     Tj = jnp.asarray(T)
     r1 = jaxik.solve(chain, Tj, config=CFG, seeds="parallel:3", seed=0)
-    before = dict(ms_api.TRACE_COUNT)
+    before = trace_counts("multistart.solve")
     r2 = jaxik.solve(chain, Tj[::-1], config=CFG, seeds="parallel:3", seed=7, round_iters=3,
                      iters_per_trial=11)
     jaxik.solve(chain, Tj, config=CFG, seeds="parallel:3", seed=np.int64(2), round_iters=9)
-    assert ms_api.TRACE_COUNT == before
+    assert trace_counts("multistart.solve") == before
     assert int(np.max(np.asarray(r2.iterations) // np.asarray(r2.n_trials))) <= 11
     assert not np.array_equal(np.asarray(r1.q), np.asarray(r2.q)[::-1])  # new random starts
     # the host runner: a new target set of a size already seen compiles nothing
     jaxik.solve_batch(chain, T, config=CFG, seeds="parallel:3", chunk_size=8)
-    host_before = dict(ms_host.TRACE_COUNT)
+    host_before = trace_counts("multistart.host")
     T2 = np.asarray(jaxik.fk(chain, chain.random_q((24,), seed=99)))
     jaxik.solve_batch(chain, T2, config=CFG, seeds="parallel:3", chunk_size=8, seed=4)
-    assert ms_host.TRACE_COUNT == host_before
+    assert trace_counts("multistart.host") == host_before
     with pytest.raises(ValueError, match="seed"):
         jaxik.solve(chain, Tj, seeds="parallel:3", seed=1.5)
     # the seed can itself be a traced value (a caller's jit): same answer as a concrete seed
@@ -285,11 +286,11 @@ def test_no_recompile_for_weights_and_chain_names(puma):
     metric = lambda w: jaxik.metrics.Weighted(jaxik.metrics.get("DiCaCo+ReOrVe(IDTY)"),  # noqa: E731
                                               np.asarray(w, float))
     r1 = jaxik.solve(chain, T, config=CFG, metric=metric([1, 1, 1, .1, .1, .1]))
-    before = dict(ms_api.TRACE_COUNT)
+    before = trace_counts("multistart.solve")
     r2 = jaxik.solve(chain, T, config=CFG, metric=metric([1, 1, 1, .5, .5, .5]))
     r3 = jaxik.solve(dataclasses.replace(chain, name="renamed"), T, config=CFG,
                      metric=metric([1, 1, 1, .1, .1, .1]))
-    assert ms_api.TRACE_COUNT == before
+    assert trace_counts("multistart.solve") == before
     _assert_same(r3, r1)   # the same compiled program: bitwise
     assert not np.array_equal(np.asarray(r1.q), np.asarray(r2.q))
 

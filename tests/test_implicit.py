@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxik
+from jaxik.memo import TRACES
 from jaxik.multistart import pool
 from jaxik.solvers import implicit
 
@@ -191,10 +192,11 @@ def test_new_targets_compile_nothing_and_vmap_matches_the_closed_form(puma, lane
     T, q0 = _batch(puma, [Q_A, Q_B], [Q_A + 0.02, Q_B - 0.02])
     g = np.tile(np.array([1.0, -0.5, 0.25, 2.0, 0.0, 1.0]), (B, 1))
     lanes(puma, T, q0, g)
-    before = (pool.TRACE_COUNT["pool"], implicit.TRACE_COUNT["cotangent"], lanes._cache_size())
+    before = (TRACES["multistart.pool"], TRACES["solvers.implicit.cotangent"],
+              lanes._cache_size())
     T2, q02 = _batch(puma, [Q_A + 0.01, Q_B + 0.03], [Q_A + 0.03, Q_B])
     q, ok, _, gT = lanes(puma, T2, q02, g)
-    assert (pool.TRACE_COUNT["pool"], implicit.TRACE_COUNT["cotangent"],
+    assert (TRACES["multistart.pool"], TRACES["solvers.implicit.cotangent"],
             lanes._cache_size()) == before
     # the vmapped vector-Jacobian product equals g^T D of the closed form, per lane
     D, _ = implicit.solution_jacobian(puma, _Result(q, ok), T2)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import jaxik
+from jaxik.memo import TRACES
 from jaxik.multistart import entry, pool
 from jaxik.solvers import lm
 from jaxik.solvers.residual import error_jacobian, resolve_metric
@@ -101,7 +102,7 @@ def test_closed_form_rotation_jacobian_matches_forward_mode_autodiff_of_the_log(
 def test_host_seed_bank_equals_the_traced_one():
     """The numpy bank (no compile) has the traced bank's configurations bit for bit and its
     pose features to rounding; the two-reduction nearest lookup is argmin's first index."""
-    from jaxik.multistart import restarts
+    from jaxik.multistart import pool_bank as restarts
     for name in ("pa10", "ur5"):
         chain = jaxik.load_robot(name)
         for dtype, tol in ((jnp.float64, 1e-14), (jnp.float32, 2e-6)):
@@ -176,12 +177,12 @@ def test_solve_and_solve_batch_agree_and_a_new_target_set_compiles_nothing(puma)
     b = jaxik.solve_batch(puma, T)
     for name, x, y in zip(a._fields, a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
-    before = pool.TRACE_COUNT["pool"]
+    before = TRACES["multistart.pool"]
     c = jaxik.solve_batch(puma, _targets(puma, 20, 103))
-    entry_before = entry.TRACE_COUNT["entry"]
+    entry_before = TRACES["multistart.entry"]
     d = jaxik.solve_batch(puma, _targets(puma, 17, 104))   # the same padded size (32)
-    assert pool.TRACE_COUNT["pool"] == before
-    assert entry.TRACE_COUNT["entry"] == entry_before      # padded on the host: no new program
+    assert TRACES["multistart.pool"] == before
+    assert TRACES["multistart.entry"] == entry_before      # padded on the host: no new program
     assert np.asarray(c.success).mean() > 0.9 and np.asarray(d.success).mean() > 0.9
 
 

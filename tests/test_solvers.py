@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import jaxik
+from jaxik.memo import trace_counts
 from jaxik.chain import Chain
 from jaxik import solve, solve_batch
 from jaxik.multistart import api as solver_api
@@ -259,12 +260,12 @@ def test_jit_vmap_and_no_recompile(chain, targets):
     cfg = parse_config("DLS(ADF)-VJM(TM)-MNI60")
     ref = solve(chain, T, config=cfg)
     # no recompile for new targets or new numeric hyperparameters
-    before = dict(solver_api.TRACE_COUNT)
+    before = trace_counts("multistart")
     r2 = solve(chain, T[::-1], config=cfg)
     r3 = solve(chain, T, config=cfg.replace(damping_factor=0.3, damping_gain=3.0,
                                             pos_tol=0.005, rot_tol=0.01, max_iters=40,
                                             step_size=0.9))
-    assert solver_api.TRACE_COUNT == before
+    assert trace_counts("multistart") == before
     np.testing.assert_allclose(np.asarray(r2.q), np.asarray(ref.q)[::-1], atol=1e-12)
     assert int(jnp.max(r3.iterations)) <= 40
     # under the caller's jit

@@ -146,8 +146,8 @@ def test_quick_runs_of_the_trajectory_and_orr_experiments(tmp_path):
     t11 = pd.read_csv(tmp_path / "test11.csv")
     jpi = t11[t11["key"] == "JPI"].iloc[0]
     # the position error is each step's second-order remainder (test_control.test_s_figure
-    # checks that identity); its peak, ~1e-6 m, moves with rounding (9.0e-7 m at XLA's
-    # optimisation level 3, 1.2e-6 m at the suite's level 0), hence 2e-6 here
+    # checks that identity); its peak, ~1e-6 m, moves with the last bits of rounding (9.0e-7 m
+    # in this build, 1.2e-6 m in an unoptimised one), hence 2e-6 here
     assert jpi["thesis_ok_pct"] == 100.0 and jpi["pos_err_max_m"] <= 2e-6 and jpi["in_limits"]
     t12 = pd.read_csv(tmp_path / "test12.csv")
     assert t12["reached"].all() and (t12["max_speed"] <= 1.0 + 1e-9).all()

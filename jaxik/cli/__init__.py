@@ -7,8 +7,10 @@ jaxik.cli`` runs it too. The subcommands live in :mod:`jaxik.cli.solve` (batch I
 :mod:`jaxik.cli.targets` (target file layouts) and :mod:`jaxik.cli.model` (``--robot`` /
 ``--urdf``).
 
-The command line runs in float64 (it is an application, so it may choose the precision;
-the library itself never changes jax's global configuration).
+The command line runs in float64 and keeps its compiled programs in jax's persistent
+compilation cache (:func:`jaxik.enable_compilation_cache`; ``--no-compile-cache`` turns it
+off): it is an application, so it may choose; the library itself never changes jax's global
+configuration.
 
 A refused input is a usage error that names its flag (``jaxik track: error: argument --dt:
 must be > 0, got '0'``, exit status 2; :mod:`jaxik.cli.usage`); rows of target and path
@@ -19,16 +21,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 import numpy as np
 
+from ..cache import enable_compilation_cache
 from .model import add_model_args, load_model
 from .solve import add_solve_parser
 from .control import add_control_parsers
 from .usage import Parser, flag_message
 
 __all__ = ["main", "build_parser"]
+
+#: the commands that compile solver programs (and so use the persistent compilation cache)
+_COMPILING = ("solve", "track", "generate")
 
 
 def _cmd_robots(args) -> int:
@@ -92,6 +99,11 @@ def _cmd_fk(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="jaxik", description="Batched inverse kinematics in JAX.")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="do not keep compiled programs between runs (by default solve, track "
+                        "and generate use jax's persistent compilation cache in "
+                        "$JAXIK_CACHE_DIR or ~/.cache/jaxik/xla, so a second run starts "
+                        "without compiling; JAXIK_NO_COMPILE_CACHE=1 turns it off too)")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("robots", help="list the bundled robots")
     r.add_argument("--json", action="store_true", help="machine-readable output")
@@ -113,6 +125,9 @@ def main(argv=None) -> int:
     refused input raises ``SystemExit(2)`` after printing the usage and a message naming the
     flag (``str()`` of the exception is that message)."""
     args = build_parser().parse_args(argv)
+    if args.command in _COMPILING and not args.no_compile_cache and \
+            os.environ.get("JAXIK_NO_COMPILE_CACHE", "") in ("", "0"):
+        enable_compilation_cache()
     if isinstance(getattr(args, "ee", 0), str) and args.ee.isdigit():
         args.ee = int(args.ee)
     try:

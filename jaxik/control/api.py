@@ -20,125 +20,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
-from ..kinematics import check_q, ee_pose_lane
-from ..solvers.inputs import check_targets, is_concrete, sanitize_targets
-from ..solvers.residual import pose_errors
+from ..kinematics import ee_pose_lane
+from ..metrics.success import constraint_mask
+from ..solvers.inputs import sanitize_targets
+from ..solvers.residual import pose_errors, resolve_metric
 from . import law, spline
+from .arguments import (Q0_LIMIT_TOL, RELATIVE, as_config, batch_lead, check_poses, check_start,
+                        ee_index, is_tracer, limits_arg, positive, relative_mode)
 from .config import ControlConfig
 from .trajectory import Trajectory, TrajectoryStatus
 
 __all__ = ["track", "generate", "check_start", "RELATIVE", "Q0_LIMIT_TOL"]
 
-RELATIVE = (False, True, "base", "tool")
-
-#: how far (rad for revolute, m for prismatic joints) a start configuration may lie outside a
-#: joint limit, as a reading rounded when it was written down does: such a joint is moved onto
-#: its limit; a start farther out is refused (an arm cannot be there)
-Q0_LIMIT_TOL = 1e-3
-
 #: default of :func:`generate`: arrival within 0.1 mm and 1 mrad
 GENERATE_CONFIG = ControlConfig(pos_tol=1e-4, rot_tol=1e-3)
-
-
-def _is_tracer(x):
-    return isinstance(x, jax.core.Tracer)
-
-
-def _positive(value, name, allow_none=True):
-    if value is None:
-        if allow_none:
-            return None
-        raise ValueError(f"{name} is required")
-    if _is_tracer(value):
-        return value
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)) or not np.all(arr > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return value
-
-
-def _config(config, default):
-    if config is None:
-        return default
-    if isinstance(config, ControlConfig):
-        return config
-    if isinstance(config, dict):
-        return ControlConfig(**config)
-    raise ValueError(f"config must be a jaxik.control.ControlConfig, a dict of its fields or "
-                     f"None, got {type(config).__name__}")
-
-
-def _poses(poses, name, min_samples=0):
-    """Target poses checked as :func:`jaxik.solve` checks its targets
-    (:func:`~jaxik.solvers.inputs.check_targets`: shape, real numbers and, when concrete,
-    finite rigid transforms: an orthonormal right-handed rotation block within
-    :data:`~jaxik.solvers.inputs.ORTHONORMAL_TOL` and last row ``(0, 0, 0, 1)``, else a
-    ValueError naming ``name`` and the first bad sample). The compiled cores then clean them
-    with :func:`~jaxik.solvers.inputs.sanitize_targets` (the nearest rotation, an exact last
-    row; under a caller's ``jit`` a bad pose becomes NaN, and the arm holds still there), on
-    the device, where it costs little next to the host's numpy for a large batch."""
-    P = check_targets(poses, name)
-    if P.ndim < 2 + (min_samples > 0):
-        want = "(..., S, 4, 4)" if min_samples else "(..., 4, 4)"
-        raise ValueError(f"{name} must have shape {want}, got shape {tuple(P.shape)}")
-    if min_samples and P.shape[-3] < min_samples:
-        raise ValueError(f"{name} needs at least {min_samples} samples along axis -3, got "
-                         f"{P.shape[-3]}")
-    return jnp.asarray(P)
-
-
-def check_start(chain: Chain, q0, name: str = "q0"):
-    """A start configuration ``q0 (..., dof)`` of :func:`track` / :func:`generate`, checked:
-    shape and finite values (:func:`jaxik.kinematics.check_q`), and every limited joint
-    within its limits. The controller starts from where the arm is, and an arm is never
-    outside its joint limits: a joint more than :data:`Q0_LIMIT_TOL` outside raises a
-    ValueError naming ``name``, the joint and its limits; one within that tolerance (a
-    rounded reading) is moved onto the limit. Values traced under a caller's ``jit`` cannot
-    be checked and are clipped into the limits. Returns ``q0`` as a jax array."""
-    q0 = check_q(chain, q0, name)
-    lim = np.asarray(chain.limited, bool)
-    if not lim.any():
-        return q0
-    if is_concrete(q0, chain.lower, chain.upper):
-        q = np.asarray(q0, np.float64)
-        lo = np.where(lim, np.asarray(chain.lower, np.float64), -np.inf)
-        hi = np.where(lim, np.asarray(chain.upper, np.float64), np.inf)
-        excess = np.maximum(lo - q, q - hi)
-        bad = excess > Q0_LIMIT_TOL
-        if bad.any():
-            idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            j = idx[-1]
-            where = f" (start {idx[:-1]} of the batch)" if len(idx) > 1 else ""
-            raise ValueError(
-                f"{name} is outside the joint limits of chain {chain.name!r}{where}: joint "
-                f"{chain.active_joint_names[j]!r} (index {j}) is {q[idx]:.6g}, its limits are "
-                f"[{lo[j]:.6g}, {hi[j]:.6g}] ({excess[idx]:.3g} outside; up to "
-                f"{Q0_LIMIT_TOL:g} is accepted and moved onto the limit). The trajectory "
-                f"starts from the arm's current configuration, which is within its limits")
-        if not np.any(excess > 0):
-            return q0
-    lo = jnp.asarray(chain.lower).astype(q0.dtype)
-    hi = jnp.asarray(chain.upper).astype(q0.dtype)
-    return jnp.where(jnp.asarray(lim), jnp.clip(q0, lo, hi), q0)
-
-
-def _ee(chain, ee):
-    """An end-effector given by index or name (:meth:`jaxik.Chain.ee_index`, the lookup of
-    :func:`jaxik.fk`) as its index; a ValueError naming ``ee`` otherwise."""
-    try:
-        return chain.ee_index(ee)
-    except ValueError as exc:
-        raise ValueError(f"ee: {exc}") from None
-
-
-def _relative(relative):
-    if relative is False or relative is None:
-        return "absolute"
-    if relative is True or relative == "base":
-        return "base"
-    if relative == "tool":
-        return "tool"
-    raise ValueError(f"relative must be False, True ('base') or 'tool', got {relative!r}")
 
 
 def _apply_relative(mode, T0, P):
@@ -163,8 +58,6 @@ def _judged_parts(cfg):
 
 @functools.lru_cache(maxsize=None)
 def _parts_of(key: str):
-    from ..metrics.success import constraint_mask
-    from ..solvers.residual import resolve_metric
     with jax.ensure_compile_time_eval():  # concrete even under a caller's jit
         m = constraint_mask(resolve_metric(key))
         pos, rot = bool(np.any(np.asarray(m.coords))), bool(np.any(np.asarray(m.axes)))
@@ -265,21 +158,8 @@ def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts, ee):
     return jax.vmap(one)(P, q0)
 
 
-def _lead(P_lead, q0, chain):
-    try:
-        return tuple(np.broadcast_shapes(tuple(P_lead), tuple(q0.shape[:-1])))
-    except ValueError as err:
-        raise ValueError(f"the batch shapes of the path {tuple(P_lead)} and q0 "
-                         f"{tuple(q0.shape[:-1])} do not broadcast") from err
-
-
 def _unflatten(tr, lead):
     return jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), tr)
-
-
-def _limits_arg(v, name, dtype):
-    v = _positive(v, name)
-    return jnp.asarray(jnp.inf if v is None else v, dtype)
 
 
 def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=None,
@@ -319,23 +199,23 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
     at those rates (``Trajectory.sample``). The samples are not smoothed: a curve with a
     continuous velocity through them can exceed the limit (at full speed into a reversal it
     must)."""
-    cfg = _config(config, ControlConfig())
+    cfg = as_config(config, ControlConfig())
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2, got {order!r}")
-    mode = _relative(relative)
+    mode = relative_mode(relative)
     q0 = check_start(chain, q0, "q0")
-    ee = _ee(chain, ee)
-    P = _poses(poses, "poses", min_samples=2)
-    _positive(dt, "dt", allow_none=False)
+    ee = ee_index(chain, ee)
+    P = check_poses(poses, "poses", min_samples=2)
+    positive(dt, "dt", allow_none=False)
     dtype = jnp.result_type(P.dtype, q0.dtype)
-    lead = _lead(P.shape[:-3], q0, chain)
+    lead = batch_lead(P.shape[:-3], q0, chain)
     S = P.shape[-3]
     B = int(np.prod(lead)) if lead else 1
     Pf = jnp.broadcast_to(P.astype(dtype), lead + P.shape[-3:]).reshape((B, S, 4, 4))
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
     tr = _track_core(chain, cfg, Pf, qf, jnp.asarray(dt, dtype),
-                     _limits_arg(qdot_max, "qdot_max", dtype),
-                     _limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order,
+                     limits_arg(qdot_max, "qdot_max", dtype),
+                     limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order,
                      parts=_judged_parts(cfg), ee=ee)
     return _unflatten(tr, lead)
 
@@ -398,24 +278,24 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     ``Trajectory.steps`` is the first sample within the config's tolerance (default
     :data:`GENERATE_CONFIG`: 0.1 mm / 1 mrad) and ``Trajectory.duration`` its time; the samples
     after it keep converging on the goal."""
-    cfg = _config(config, GENERATE_CONFIG)
+    cfg = as_config(config, GENERATE_CONFIG)
     if order not in (1, 2):
         raise ValueError(f"order must be 1 or 2, got {order!r}")
     q0 = check_start(chain, q0, "q0")
-    ee = _ee(chain, ee)
-    T = _poses(T_target, "T_target")
-    _positive(dt, "dt", allow_none=False)
-    _positive(qdot_max, "qdot_max", allow_none=False)
-    _positive(qddot_max, "qddot_max", allow_none=False)
-    _positive(accel_fraction, "accel_fraction", allow_none=False)
+    ee = ee_index(chain, ee)
+    T = check_poses(T_target, "T_target")
+    positive(dt, "dt", allow_none=False)
+    positive(qdot_max, "qdot_max", allow_none=False)
+    positive(qddot_max, "qddot_max", allow_none=False)
+    positive(accel_fraction, "accel_fraction", allow_none=False)
     if n_samples is None:
-        if _is_tracer(dt):
+        if is_tracer(dt):
             raise ValueError("n_samples is required when dt is traced")
         n_samples = int(math.ceil(float(max_duration) / float(dt))) + 1
     if not isinstance(n_samples, (int, np.integer)) or n_samples < 2:
         raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
     dtype = jnp.result_type(T.dtype, q0.dtype)
-    lead = _lead(T.shape[:-2], q0, chain)
+    lead = batch_lead(T.shape[:-2], q0, chain)
     B = int(np.prod(lead)) if lead else 1
     Tf = jnp.broadcast_to(T.astype(dtype), lead + (4, 4)).reshape((B, 4, 4))
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))

@@ -18,6 +18,8 @@ from typing import Any, Optional
 
 import jax
 
+from ..metrics import get as get_metric
+
 __all__ = ["ControlConfig", "INVERSES", "JOINT_MAPS", "OBJECTIVES"]
 
 INVERSES = ("pinv", "dls", "dls_adf")
@@ -88,8 +90,7 @@ class ControlConfig:
         object.__setattr__(self, "objective", obj)
         if not isinstance(self.metric, str):
             raise ValueError(f"metric must be a metric key string, got {self.metric!r}")
-        from ..metrics import get
-        get(self.metric)  # raises ValueError for unknown keys
+        get_metric(self.metric)  # raises ValueError for unknown keys
         if isinstance(self.feedforward, bool):
             object.__setattr__(self, "feedforward", float(self.feedforward))
         for name in ("damping", "damping_min", "damping_max", "objective_gain", "Kp",

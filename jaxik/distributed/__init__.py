@@ -20,7 +20,7 @@ mesh, :func:`solve_batch_on_devices` one program per device (once per process an
 
 from .devices import solve_batch_on_devices
 from .processes import initialize, process_count, process_index, process_share
-from .sharded import TRACE_COUNT, is_sharded, solve_sharded
+from .sharded import is_sharded, solve_sharded
 
 __all__ = ["solve_sharded", "solve_batch_on_devices", "is_sharded", "initialize",
-           "process_share", "process_index", "process_count", "TRACE_COUNT"]
+           "process_share", "process_index", "process_count"]

@@ -6,21 +6,18 @@ process computes its addressable shards."""
 
 from __future__ import annotations
 
-import threading
-
 import jax
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from ..chain import Chain
+from ..memo import Memo, count_trace
 from ..multistart.api import solve
 from ..solvers.inputs import check_targets
 from ..solvers.result import IKResult
 
-__all__ = ["solve_sharded", "is_sharded", "TRACE_COUNT"]
+__all__ = ["solve_sharded", "is_sharded"]
 
-#: incremented each time :func:`solve_sharded`'s program is traced (tests assert no recompiles)
-TRACE_COUNT = {"sharded": 0}
 
 def _shard_axis(T):
     """The mesh axis name that shards ``T``'s first axis over a 1-D mesh of several devices,
@@ -57,8 +54,7 @@ def _hashable(x):
     return True
 
 
-_PROGRAMS: dict = {}
-_PROGRAMS_LOCK = threading.Lock()
+_PROGRAMS = Memo(32)
 
 
 def _program(mesh, axis: str, q_spec, kw_items):
@@ -67,27 +63,20 @@ def _program(mesh, axis: str, q_spec, kw_items):
     again)."""
     key = (mesh, axis, q_spec, kw_items)
     cacheable = _hashable(key)
-    if cacheable:
-        with _PROGRAMS_LOCK:
-            hit = _PROGRAMS.get(key)
-        if hit is not None:
-            return hit
+    hit = _PROGRAMS.get(key) if cacheable else None
+    if hit is not None:
+        return hit
     kw = dict(kw_items)
     spec = PartitionSpec(axis)
 
     def local(chain, T, q0):
-        TRACE_COUNT["sharded"] += 1
+        count_trace("distributed.sharded")
         return solve(chain, T, q0, **kw)
 
     in_specs = (PartitionSpec(), spec, q_spec)
     fn = jax.jit(jax.shard_map(local, mesh=mesh, in_specs=in_specs, out_specs=spec,
                                check_vma=False))
-    if cacheable:
-        with _PROGRAMS_LOCK:
-            if len(_PROGRAMS) > 32:
-                _PROGRAMS.clear()
-            _PROGRAMS[key] = fn
-    return fn
+    return _PROGRAMS.put(key, fn) if cacheable else fn
 
 
 def solve_sharded(chain: Chain, T_target, q0=None, config=None, **solve_kwargs) -> IKResult:

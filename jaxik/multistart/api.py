@@ -14,24 +14,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
+from ..memo import count_trace
 from ..solvers import lm
 from ..solvers.config import SolverConfig
 from ..solvers.inputs import check_int, is_concrete, prepare, run_dtype
 from ..solvers.result import IKResult
 from .engine import run_plan
 from .entry import differentiable, on_device, pool_call, shape_result
-from .restarts import cached_bank
+from .pool_bank import cached_bank
 from .host import HostRunner, empty_result
 from .plan import DEFAULT_SEEDS, Plan, parse_plan
 from .schedule import ENGINE_CHUNK, MIN_PIECE, POOL_CHUNK, even_split, pieces, run_pieces
 from .starts import as_index
 from .traced import TracedRunner
 
-__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split", "TRACE_COUNT",
+__all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split",
            "MIN_PIECE", "POOL_CHUNK", "ENGINE_CHUNK"]
 
-#: incremented each time :func:`solve`'s core is traced (tests assert no recompiles)
-TRACE_COUNT = {"solve": 0}
 
 
 def _scalar_arg(v, name, minimum, allow_none=False):
@@ -123,7 +122,7 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
 @partial(jax.jit, static_argnames=("plan", "restart_q0"))
 def _solve_core(chain, cfg, T, q0, index, rbank, seed, ri, ipt, *, plan: Plan,
                 restart_q0: bool):
-    TRACE_COUNT["solve"] += 1
+    count_trace("multistart.solve")
     return run_plan(TracedRunner(chain, ri, rbank), chain, cfg, T, q0, plan, index=index,
                     seed=seed, iters_per_trial=ipt, restart_q0=restart_q0)
 

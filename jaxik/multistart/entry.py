@@ -11,17 +11,15 @@ import numpy as np
 
 from ..chain import Chain
 from ..compile_options import jit
+from ..memo import ObjectMemo, count_trace
 from ..solvers.implicit import implicit_solve
 from ..solvers.inputs import is_concrete
 from ..solvers.result import IKResult
 from .pool import lanes_for, pool_solve
-from .restarts import cached_bank
+from .pool_bank import cached_bank
 
-__all__ = ["pool_call", "differentiable", "shape_result", "bucket_size", "on_device",
-           "TRACE_COUNT"]
+__all__ = ["pool_call", "differentiable", "shape_result", "bucket_size", "on_device"]
 
-#: incremented each time :func:`pool_entry` is traced (a compile of the whole default solve)
-TRACE_COUNT = {"entry": 0}
 
 
 def shape_result(res: IKResult, lead) -> IKResult:
@@ -36,27 +34,23 @@ def bucket_size(n: int) -> int:
     return b
 
 
-DEVICE_CHAINS: dict = {}
-#: the device chains of DEVICE_CHAINS by their own id (each is concrete)
-_DEVICE_MADE: dict = {}
+#: device copies of concrete chains, per chain object; and the copies made, by themselves
+DEVICE_CHAINS = ObjectMemo(64)
+_MADE = ObjectMemo(64)
 
 
 def on_device(chain: Chain) -> Chain:
     """The chain with its arrays on the device, kept per chain object (its numpy arrays would
     otherwise be copied to the device on every call)."""
-    hit = DEVICE_CHAINS.get(id(chain))
-    if hit is not None and hit[0] is chain:     # only concrete chains are ever stored
-        return hit[1]
+    hit = DEVICE_CHAINS.get(chain)
+    if hit is not None:     # only concrete chains are ever stored
+        return hit
     if not is_concrete(chain):
         return chain
     with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
         dev = jax.device_put(chain)
-    if len(DEVICE_CHAINS) > 64:
-        DEVICE_CHAINS.clear()
-        _DEVICE_MADE.clear()
-    DEVICE_CHAINS[id(chain)] = (chain, dev)
-    _DEVICE_MADE[id(dev)] = dev
-    return dev
+    _MADE.put(dev, (), True)
+    return DEVICE_CHAINS.put(chain, (), dev)
 
 
 @jit(static_argnames=("trials", "lanes", "bucket", "lead"))
@@ -64,7 +58,7 @@ def pool_entry(chain, cfg, T, q, bank, seed, n, *, trials: int, lanes: int, buck
                lead: tuple):
     """Pad the targets to ``bucket``, run the pool on the first ``n`` (the rest are padding),
     cut to ``T``'s length and reshape to ``lead``: one program per call."""
-    TRACE_COUNT["entry"] += 1
+    count_trace("multistart.entry")
     N = T.shape[0]
     valid = jnp.arange(bucket) < n
     if bucket != N:
@@ -84,7 +78,7 @@ def cut_rows(res, *, n: int, lead: tuple):
 
 def _stored(dev) -> bool:
     """Whether ``dev`` is a device chain :func:`on_device` made (and so concrete)."""
-    return _DEVICE_MADE.get(id(dev)) is dev
+    return _MADE.get(dev) is not None
 
 
 def pad_rows(a, rows: int, fill):

@@ -14,19 +14,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..memo import count_trace
 from ..solvers.driver import finalize_lane, init_lane, run_lane
 from ..solvers.result import IKResult
 from .entry import pool_call
 from .starts import kdtree_starts
 from .traced import group_trials
 
-__all__ = ["HostRunner", "LADDER", "BLOCK_LANES", "ladder_fit", "TRACE_COUNT"]
+__all__ = ["HostRunner", "LADDER", "BLOCK_LANES", "ladder_fit"]
 
 #: working-set sizes (lanes); the largest is the block size
 LADDER = (8, 32, 128, 512, 2048)
 BLOCK_LANES = LADDER[-1]
-#: incremented each time a jitted host core is traced (tests assert no recompiles)
-TRACE_COUNT = {"init": 0, "run": 0, "final": 0}
 
 
 def ladder_fit(n: int) -> int:
@@ -39,19 +38,19 @@ def ladder_fit(n: int) -> int:
 
 @jax.jit
 def _init_core(chain, cfg, T, q0):
-    TRACE_COUNT["init"] += 1
+    count_trace("multistart.host.init")
     return jax.vmap(lambda t, q: init_lane(chain, cfg, t, q))(T, q0)
 
 
 @jax.jit
 def _run_core(chain, cfg, T, state, n_iters):
-    TRACE_COUNT["run"] += 1
+    count_trace("multistart.host.run")
     return jax.vmap(lambda t, s: run_lane(chain, cfg, t, s, n_iters))(T, state)
 
 
 @jax.jit
 def _final_core(chain, cfg, T, state):
-    TRACE_COUNT["final"] += 1
+    count_trace("multistart.host.final")
     return jax.vmap(lambda t, s: finalize_lane(chain, cfg, t, s))(T, state)
 
 

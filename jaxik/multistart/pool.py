@@ -2,16 +2,16 @@
 
 ``seeds="restart:K"``: every target gets up to ``K`` trials. Trials ``0 ..``
 :data:`BANK_TRIALS` ``- 1`` start from a small seed bank
-(:data:`jaxik.multistart.restarts.BANK_SIZE` random configurations, nearest by pose
+(:data:`jaxik.multistart.pool_bank.BANK_SIZE` random configurations, nearest by pose
 features): the bank is cut into :data:`BANK_TRIALS` slices and each slice gives its nearest
 configuration, nearest first, so trial 0 starts from the nearest of the whole bank and the next
 trials from near but different configurations (other solution branches are often among them).
 Later trials start from random in-limit configurations drawn from a hash of (``seed``, the
 target's pose, the trial number), so a trial's path depends on its target alone
-(:mod:`jaxik.multistart.restarts`). With ``q0`` given, trial 0 starts there and every later
+(:mod:`jaxik.multistart.hash_rng`). With ``q0`` given, trial 0 starts there and every later
 trial at random. A trial ends on
-success, after ``max_iters`` iterations, or when it stalls: :data:`SLOW_LIMIT` iterations in
-a row that do not cut the squared residual by :data:`SLOW_RATIO`, or the adaptive damping
+success, after ``max_iters`` iterations, or when it stalls: :data:`~jaxik.multistart.pool_lanes.SLOW_LIMIT` iterations in a row that do
+not cut the squared residual by :data:`~jaxik.multistart.pool_lanes.SLOW_RATIO`, or the adaptive damping
 factor reaching ``damping_max``.
 
 This is a second loop beside :mod:`jaxik.solvers.driver`, written for the one configuration
@@ -49,24 +49,20 @@ import numpy as np
 from ..chain import Chain
 from ..compile_options import jit
 from ..kinematics import ee_pose_lane
+from ..memo import count_trace
 from ..metrics import success as _success
 from ..solvers import lm
 from ..solvers.config import SolverConfig
 from ..solvers.linalg import dsum
 from ..solvers.result import IKResult, Status
-from .restarts import BANK_SIZE, bank_starts, limits, make_bank, random_start, target_hash
+from .hash_rng import random_start, target_hash
+from .pool_bank import BANK_SIZE, bank_starts, limits, make_bank
+from .pool_lanes import ROUND_ITERS, empty_lanes, lm_iteration, run_round
 
-__all__ = ["pool_solve", "TRACE_COUNT", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
+__all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
 
 #: most lanes of one pool
 MAX_LANES = 256
-TRACE_COUNT = {"pool": 0}
-#: LM iterations between two refills of the lanes
-ROUND_ITERS = 3
-#: a trial has stalled (a local minimum) after SLOW_LIMIT iterations in a row that did not
-#: cut the squared residual by the factor SLOW_RATIO
-SLOW_RATIO = 0.8
-SLOW_LIMIT = 3
 #: trials 0 .. BANK_TRIALS-1 start from seed-bank configurations (the nearest of each of
 #: BANK_TRIALS slices of the bank, nearest first); measured on 8,192 targets per robot, one
 #: core: mean iterations per target PUMA 18.5 -> 11.3, EXO 29.8 -> 17.3 against 1 bank trial
@@ -91,7 +87,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     dtype (None: built here; ``bank_size=0``: random first starts). ``cfg`` must be a
     configuration :mod:`jaxik.solvers.lm` computes. Returns an :class:`IKResult`; with ``stats=True`` also a dict with the number
     of loop iterations (``steps``) and of lane-iterations spent on targets (``lane_iters``)."""
-    TRACE_COUNT["pool"] += 1
+    count_trace("multistart.pool")
     why = lm.unsupported(cfg)
     if why is not None:  # pragma: no cover - checked by the callers with a clear message
         raise ValueError(f"config: the restart strategy needs {why}")
@@ -127,18 +123,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
             q = jnp.where((trial < M)[:, None], near[g, jnp.clip(trial, 0, M - 1)], q)
         return jnp.where((trial == 0)[:, None], first[g], q)
     K = int(max_trials)
-    ipt = jnp.asarray(cfg.max_iters, jnp.int32)
     lam0 = jnp.asarray(cfg.damping_factor, dtype)
-    G = jnp.asarray(cfg.damping_gain, dtype)
-    lmin = jnp.asarray(cfg.damping_min, dtype)
-    lmax = jnp.asarray(cfg.damping_max, dtype)
-    # the criterion's own tolerances less its rounding margin (jaxik.metrics.success)
-    m_p, m_r = _success.error_margin(dtype)
-    ptol = jnp.asarray(cfg.pos_tol, dtype)
-    rtol2 = jnp.maximum(jnp.asarray(cfg.rot_tol, dtype) - m_r, 0.0) ** 2
     big = jnp.iinfo(jnp.int32).max
-    ev = jax.vmap(lambda q, R, p: lm.evaluate(chain, q, R, p, ee))
-    stp = jax.vmap(lm.bounded_step, in_axes=(0, 0, 0, 0, None, None))
     i32 = jnp.int32
 
     # the work list of a round: unsolved targets not running first, then running ones
@@ -157,14 +143,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     closed0 = ~valid
     order0, R0 = rebuild(closed0, jnp.zeros((N,), bool))
     s0 = dict(
-        tid=jnp.full((P,), -1, i32), trial=jnp.zeros((P,), i32), it=jnp.zeros((P,), i32),
-        qc=jnp.zeros((P, n), dtype), q=jnp.zeros((P, n), dtype), e=jnp.zeros((P, 6), dtype),
-        J=jnp.zeros((P, 6, n), dtype), m=jnp.full((P,), jnp.inf, dtype),
-        lam=jnp.full((P,), lam0, dtype), Rt=jnp.zeros((P, 3, 3), dtype),
-        pt=jnp.zeros((P, 3), dtype), bq=jnp.zeros((P, n), dtype),
-        bm=jnp.full((P,), jnp.inf, dtype), live=jnp.zeros((P,), bool),
-        slow=jnp.zeros((P,), i32),
-        succ=jnp.zeros((P,), bool), ended=jnp.zeros((P,), bool),
+        empty_lanes(P, n, dtype, lam0),
+        tid=jnp.full((P,), -1, i32), trial=jnp.zeros((P,), i32),
         order=order0, R=R0, items=R0, head=jnp.zeros((), i32), base=jnp.zeros((), i32),
         copies=jnp.ones((), i32),
         closed=jnp.concatenate([closed0, jnp.ones((1,), bool)]),
@@ -180,32 +160,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     def cond(s):
         return jnp.any(s["tid"] >= 0) | more_work(s)
 
-    def iterate(_, c):
-        """One LM iteration of every live lane (lanes in a trial that has not ended)."""
-        live = c["live"]
-        ec, Jc, mc, pe2, th2 = ev(c["qc"], c["Rt"], c["pt"])
-        fresh = c["it"] == 0
-        acc = live & jnp.isfinite(mc) & (fresh | (mc < c["m"]))
-        lam = jnp.where(fresh, lam0, jnp.where(acc, jnp.maximum(c["lam"] / G, lmin),
-                                               jnp.minimum(c["lam"] * G, lmax)))
-        lam = jnp.where(live, lam, c["lam"])
-        q = jnp.where(acc[:, None], c["qc"], c["q"])
-        e = jnp.where(acc[:, None], ec, c["e"])
-        J = jnp.where(acc[:, None, None], Jc, c["J"])
-        m = jnp.where(acc, mc, c["m"])
-        better = acc & (mc < c["bm"])
-        it = c["it"] + live.astype(i32)
-        scale = jnp.maximum(1.0, jnp.sqrt(dsum(c["pt"] * c["pt"])))
-        ptol2 = jnp.maximum(ptol - m_p * scale, 0.0) ** 2
-        success = acc & (pe2 <= ptol2) & (th2 <= rtol2)
-        slow = jnp.where(live & ~fresh & ~(acc & (mc < SLOW_RATIO * c["m"])), c["slow"] + 1, 0)
-        ended = live & ~success & ((it >= ipt) | (lam >= lmax) | (slow >= SLOW_LIMIT))
-        live = live & ~success & ~ended
-        qn = lm.project(q + stp(J, e, lam, q, lo, hi), lo, hi, wrap_mask)
-        return dict(c, qc=jnp.where(live[:, None], qn, c["qc"]), q=q, e=e, J=J, m=m, lam=lam,
-                    bq=jnp.where(better[:, None], q, c["bq"]), bm=jnp.where(better, mc, c["bm"]),
-                    it=it, live=live, slow=slow, succ=c["succ"] | success,
-                    ended=c["ended"] | ended)
+    iterate = lm_iteration(chain, cfg, dtype, lo, hi, wrap_mask)
 
     if P == 1 and N == 1:
         return _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain,
@@ -213,7 +168,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
 
     def body(s):
         it0 = s["it"]
-        s = dict(s, **_iterations(iterate, s))
+        s = dict(s, **run_round(iterate, s))
         tid, trial = s["tid"], s["trial"]
         work = s["work"] + jnp.sum(jnp.where(tid >= 0, s["it"] - it0, 0), dtype=i32)
         g = jnp.where(tid >= 0, tid, N)
@@ -303,17 +258,6 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     return res
 
 
-#: the per-lane arrays one iteration reads and writes
-LANE_KEYS = ("qc", "q", "e", "J", "m", "lam", "bq", "bm", "it", "live", "slow", "succ", "ended",
-             "Rt", "pt")
-
-
-def _iterations(iterate, s):
-    """:data:`ROUND_ITERS` iterations of the lanes; only the lane arrays are carried."""
-    lanes = {k: s[k] for k in LANE_KEYS}
-    return jax.lax.fori_loop(0, ROUND_ITERS, iterate, lanes)
-
-
 def _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain, cfg, stats):
     """The pool for one target on one lane, without the work list: its trials one after the
     other (the same iterations, starts and trial order as :func:`pool_solve` with one lane,
@@ -331,7 +275,7 @@ def _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain, c
     def body(st):
         c, x = st
         it0 = c["it"][0]
-        c = dict(c, **_iterations(iterate, c))
+        c = dict(c, **run_round(iterate, c))
         spent = c["it"][0] - it0
         ok, ended = c["succ"][0], c["ended"][0]
         better = ended & (c["bm"][0] < x["best_m"])

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..memo import Memo
 from ..analytic import closed_form as pr2
 from ..chain import Chain
 from ..kdtree import SeedBank, SeedIndex, build_seed_index, chain_key, lookup, seed_bank
@@ -43,7 +44,7 @@ def random_starts(chain: Chain, k: int, seed, stage: int, dtype):
     return lo + (hi - lo) * u
 
 
-_INDEX_CACHE: dict = {}
+_INDEX_CACHE = Memo(64)
 
 
 def default_seed_index(chain: Chain, ee: int = 0, *, n: int = 10_000, seed: int = 0,
@@ -60,11 +61,12 @@ def default_seed_index(chain: Chain, ee: int = 0, *, n: int = 10_000, seed: int 
             "jaxik.kdtree.SeedIndex / SeedBank)")
     key = (chain_key(chain), int(ee), int(n), int(seed), str(cache_path),
            str(jnp.result_type(float)))
-    if key not in _INDEX_CACHE:
+    hit = _INDEX_CACHE.get(key)
+    if hit is None:
         with jax.ensure_compile_time_eval():
             bank = seed_bank(chain, "random", n=n, seed=seed, ee=ee, cache_path=cache_path)
-            _INDEX_CACHE[key] = build_seed_index(bank, cache_path=cache_path)
-    return _INDEX_CACHE[key]
+            hit = _INDEX_CACHE.put(key, build_seed_index(bank, cache_path=cache_path))
+    return hit
 
 
 def as_index(chain: Chain, bank, ee: int) -> SeedIndex:

@@ -14,11 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..memo import Memo
 from . import validation as _validation
 
 __all__ = ["cast_config"]
 
-_MEMO: dict = {}
+_MEMO = Memo(256)
 
 
 def _concrete(tree) -> bool:
@@ -66,7 +67,5 @@ def cast_config(cfg, dtype):
     if key is not None and _concrete(out):
         with jax.ensure_compile_time_eval():  # concrete even inside a caller's trace
             out = jax.device_put(out)
-        if len(_MEMO) > 256:
-            _MEMO.clear()
-        _MEMO[key] = out
+        _MEMO.put(key, out)
     return out

@@ -46,14 +46,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kinematics import ee_pose_lane, jacobian_lane
+from ..memo import count_trace
 from .config import make_config
 from .lm import DEFAULT_CONFIG
 from .residual import resolve_metric
 
-__all__ = ["implicit_solve", "solution_jacobian", "rcond", "TRACE_COUNT"]
+__all__ = ["implicit_solve", "solution_jacobian", "rcond"]
 
 #: incremented each time the backward pass's core is traced (tests assert no recompiles)
-TRACE_COUNT = {"cotangent": 0}
 
 
 def rcond(dtype) -> float:
@@ -120,7 +120,7 @@ def _svd_parts(J, dtype):
 def _cotangent_core(metric, chain, q, ok, T, g, *, ee: int):
     """``(g_chain, g_T)``: the transpose of ``(dchain, dT) -> dq = -J_e^+ (J_t dT + J_c
     dchain)`` applied to ``g (N, dof)``; zero from lanes where ``ok`` is False."""
-    TRACE_COUNT["cotangent"] += 1
+    count_trace("solvers.implicit.cotangent")
     metric = resolve_metric(metric)
     qs, Ts = _guard(q, T, ok)
     g = jnp.where(ok[:, None], g, jnp.zeros((), g.dtype)).astype(q.dtype)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..memo import Memo
 from ..chain import Chain
 from ..metrics.success import check_tolerances
 from .config import SolverConfig, make_config
@@ -206,7 +207,7 @@ def default_q0(chain: Chain):
     return lo + 0.3 * (hi - lo)
 
 
-_VALID: dict = {}
+_VALID = Memo(256)
 
 
 def _validated(cfg: SolverConfig, chain: Chain) -> None:
@@ -220,9 +221,7 @@ def _validated(cfg: SolverConfig, chain: Chain) -> None:
         key = None
     cfg.validate(chain, metric_size(cfg.metric))
     if key is not None and is_concrete(cfg):
-        if len(_VALID) > 256:
-            _VALID.clear()
-        _VALID[key] = True
+        _VALID.put(key, True)
 
 
 def prepare(chain: Chain, T_target, q0, config, overrides):

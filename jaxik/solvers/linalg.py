@@ -11,6 +11,7 @@ All functions act on a single problem (no batch axes); callers ``vmap`` them.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import jax.scipy.linalg as jsl
 
 from ..rotations import fsum, fsum_prod
 
@@ -109,8 +110,6 @@ def spd_solve(M, b):
         return jnp.zeros_like(b)
     if M.shape[0] <= _UNROLL_MAX:
         return chol_solve(chol_factor(M), b)
-    import jax.scipy.linalg as jsl
-
     return jsl.cho_solve(jsl.cho_factor(M, lower=True), b)
 
 

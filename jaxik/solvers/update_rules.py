@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .linalg import damped_solve, dsum, matmul_small
+from .linalg import damped_solve, dsum, manipulability, matmul_small
 
 __all__ = [
     "transpose_step",
@@ -165,7 +165,5 @@ def manipulability_damping(J, lam0, mu0):
     """Damping factor from the manipulability (eq. 3.29) with ``mu = det(J J^T)`` (eq. 3.24;
     in the virtual space ``det(J_e A^2 J_e^T)``): ``lam0 (1 - mu/mu0)`` below the threshold
     ``mu0``, 0 above it."""
-    from .linalg import manipulability
-
     mu = manipulability(J)
     return jnp.where(mu >= mu0, 0.0, lam0 * (1.0 - mu / mu0))

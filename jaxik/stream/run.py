@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from ..chain import Chain
+from ..multistart.api import solve_batch
 from .manifest import (MANIFEST, build_manifest, differences, read_file_manifest,
                        read_parts_manifest)
 from .readers import open_targets
@@ -213,9 +215,6 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
     finished, ``new`` targets solved by this call, ``seconds``, ``out``). Interrupted by
     KeyboardInterrupt, the finished chunks stay written and the interrupt propagates.
     """
-    from ..chain import Chain
-    from ..multistart.api import solve_batch
-
     if not isinstance(chain, Chain):
         raise ValueError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or \

@@ -1,9 +1,7 @@
-"""Starting configurations and limits of the restart pool (:mod:`jaxik.multistart.pool`).
+"""The restart pool's seed bank and limits (:mod:`jaxik.multistart.pool`).
 
-Random starts come from an integer hash of (``seed``, the target pose's bits, the trial
-number), so a trial's start depends on its target alone, whatever batch the target is in. The
-first trials start from near configurations (by pose features) of a small bank of random
-configurations (:func:`bank_starts`); the bank
+The first trials start from near configurations (by pose features) of a small bank of random
+configurations (:func:`bank_starts`), drawn with the hash of :mod:`.hash_rng`; the bank
 is built once per chain object, seed and dtype (:func:`cached_bank`, on the host in numpy:
 nothing to compile), or inside the trace when the chain or seed is traced (:func:`make_bank`,
 the same hash and forward kinematics in jax).
@@ -17,41 +15,16 @@ import numpy as np
 
 from ..chain import PRISMATIC, REVOLUTE, Chain
 from ..kinematics import ee_pose_lane
+from ..memo import ObjectMemo
+from .hash_rng import mix, mix_np, random_start
 
-__all__ = ["BANK_SIZE", "ROT_WEIGHT", "target_hash", "random_start", "make_bank", "host_bank", "cached_bank",
-           "bank_starts", "limits"]
+__all__ = ["BANK_SIZE", "ROT_WEIGHT", "make_bank", "host_bank", "cached_bank", "bank_starts",
+           "limits"]
 
 #: configurations in the seed bank of trial 0
 BANK_SIZE = 1024
 #: weight of the rotation-matrix features against positions (m) in the bank distance
 ROT_WEIGHT = 0.3
-
-
-# ---------------------------------------------------------------------- random numbers
-def _mix(x):
-    x = x ^ (x >> 16)
-    x = x * jnp.uint32(0x7FEB352D)
-    x = x ^ (x >> 15)
-    x = x * jnp.uint32(0x846CA68B)
-    return x ^ (x >> 16)
-
-
-def target_hash(T, seed):
-    """A 32-bit hash of one target pose's bits and ``seed``."""
-    bits = jax.lax.bitcast_convert_type(T.reshape(-1).astype(jnp.float32), jnp.uint32)
-    h = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x9E3779B9))
-    for k in range(bits.shape[0]):
-        h = _mix(h ^ bits[k])
-    return h
-
-
-def random_start(h, trial, lo, hi):
-    """A configuration uniform in ``[lo, hi]`` from hash ``h`` and trial number."""
-    n = lo.shape[0]
-    j = jnp.arange(n, dtype=jnp.uint32)
-    g = _mix(h ^ (trial.astype(jnp.uint32) * jnp.uint32(0x85EBCA6B)))
-    u = (_mix(g ^ (j * jnp.uint32(0xC2B2AE35) + jnp.uint32(1))) >> 8).astype(lo.dtype)
-    return lo + (u * (1.0 / 16777216.0)) * (hi - lo)
 
 
 def _features(T):
@@ -63,20 +36,11 @@ def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE
     """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
     ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
     _, _, slo, shi, _, _ = limits(chain, dtype)
-    hb = _mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
+    hb = mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
     idx = jnp.arange(bank_size, dtype=jnp.int32)
     qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
     Fb = _features(jax.vmap(lambda q: ee_pose_lane(chain, q, ee))(qb))
     return qb, Fb, jnp.sum(Fb * Fb, axis=1)
-
-
-# ---------------------------------------------------------------------- the bank on the host
-def _mix_np(x):
-    x = x ^ (x >> np.uint32(16))
-    x = x * np.uint32(0x7FEB352D)
-    x = x ^ (x >> np.uint32(15))
-    x = x * np.uint32(0x846CA68B)
-    return x ^ (x >> np.uint32(16))
 
 
 def _np_ee_poses(chain: Chain, q, ee: int):
@@ -116,11 +80,11 @@ def host_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK
     dt = np.dtype(jnp.dtype(dtype).name)
     slo, shi = _np_start_range(chain, dt)
     with np.errstate(over="ignore"):
-        hb = _mix_np(np.uint32((int(seed) + 0x5BD1E995) % 2 ** 32))
+        hb = mix_np(np.uint32((int(seed) + 0x5BD1E995) % 2 ** 32))
         idx = np.arange(bank_size, dtype=np.uint32)
-        g = _mix_np(hb ^ (idx * np.uint32(0x85EBCA6B)))
+        g = mix_np(hb ^ (idx * np.uint32(0x85EBCA6B)))
         j = np.arange(slo.shape[0], dtype=np.uint32)
-        u = (_mix_np(g[:, None] ^ (j[None, :] * np.uint32(0xC2B2AE35) + np.uint32(1)))
+        u = (mix_np(g[:, None] ^ (j[None, :] * np.uint32(0xC2B2AE35) + np.uint32(1)))
              >> np.uint32(8)).astype(dt)
     qb = (slo + (u * dt.type(1.0 / 16777216.0)) * (shi - slo)).astype(dt)
     T = _np_ee_poses(chain, qb.astype(np.float64), ee)
@@ -129,7 +93,7 @@ def host_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK
     return tuple(jax.device_put((qb, Fb, np.sum(Fb * Fb, axis=1))))
 
 
-_BANKS: dict = {}
+_BANKS = ObjectMemo(64)
 
 
 def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
@@ -137,18 +101,15 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     hundred kB); None when the chain or seed is traced (the pool then builds it in-trace)."""
     if isinstance(seed, jax.core.Tracer):
         return None
-    key = (id(chain), int(seed), jnp.dtype(dtype).name, ee, bank_size)
-    hit = _BANKS.get(key)
-    if hit is not None and hit[0] is chain:   # only concrete chains are ever stored
-        return hit[1]
+    key = (int(seed), jnp.dtype(dtype).name, ee, bank_size)
+    hit = _BANKS.get(chain, key)
+    if hit is not None:   # only concrete chains are ever stored
+        return hit
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(chain)):
         return None
     with jax.ensure_compile_time_eval():  # concrete arrays, even inside a caller's trace
         bank = host_bank(chain, seed, dtype, ee, bank_size)
-    if len(_BANKS) > 64:
-        _BANKS.clear()
-    _BANKS[key] = (chain, bank)
-    return bank
+    return _BANKS.put(chain, key, bank)
 
 
 def bank_starts(bank, T, k: int = 1, valid=None):
