@@ -340,21 +340,30 @@ _mat_jit = jax.jit(rot.matrix_from_vector, static_argnums=1)
 @pytest.mark.parametrize("sa,sb,axis", [((6, 1, 7), (1, 6, 7), -1), ((6, 7, 1), (6, 1, 7), 0),
                                         ((6, 7), (6, 1), 0), ((5, 3, 3, 1), (5, 1, 3, 3), -2),
                                         ((4,), (4,), -1), ((2, 0), (2, 0), -1)])
-def test_fsum_prod_same_bits_as_fsum_of_the_product(sa, sb, axis):
-    """fsum_prod(a, b) is fsum(a * b) to the last bit (the same products added in the same
-    order), and equals numpy's sum to rounding; under jit and vmap alike."""
+def test_fsum_prod_is_the_sum_of_the_products(sa, sb, axis):
+    """fsum_prod(a, b) is the sum of the products along ``axis`` in order: within a few
+    rounding errors of the exactly rounded sum (math.fsum of the float64 products; XLA may
+    fuse a product into its addition, an FMA, so the last bit need not equal fsum(a * b));
+    under jit and vmap alike, and a scaled row scales exactly."""
+    import math
     from jaxik.rotations import fsum, fsum_prod
     rng = np.random.default_rng(len(sa) * 10 + len(sb))
     a, b = rng.standard_normal(sa), rng.standard_normal(sb)
-    ref = jax.jit(lambda a, b: fsum(a * b, axis=axis))(a, b)
-    got = jax.jit(lambda a, b: fsum_prod(a, b, axis=axis))(a, b)
-    assert got.shape == ref.shape
-    np.testing.assert_array_equal(np.asarray(got), np.asarray(ref))
-    np.testing.assert_allclose(np.asarray(got), np.sum(a * b, axis=axis), rtol=1e-13,
-                               atol=1e-13)
+    got = np.asarray(jax.jit(lambda a, b: fsum_prod(a, b, axis=axis))(a, b))
+    ref = np.asarray(jax.jit(lambda a, b: fsum(a * b, axis=axis))(a, b))
+    prod = np.moveaxis(np.broadcast_arrays(a, b)[0] * np.broadcast_arrays(a, b)[1], axis, -1)
+    rows = prod.reshape(int(np.prod(prod.shape[:-1])), prod.shape[-1])
+    exact = np.array([math.fsum(r) for r in rows], np.float64).reshape(prod.shape[:-1])
+    n = max(prod.shape[-1], 1)
+    bound = 2 * n * np.finfo(np.float64).eps * np.sum(np.abs(prod), axis=-1) + 1e-300
+    assert got.shape == ref.shape == exact.shape
+    assert np.all(np.abs(got - exact) <= bound)
+    assert np.all(np.abs(ref - exact) <= bound)
     A = np.stack([a, 2.0 * a, -a])
-    vm = jax.vmap(lambda x: fsum_prod(x, b, axis=axis))(A)
-    np.testing.assert_array_equal(np.asarray(vm[1]), 2.0 * np.asarray(ref))
+    vm = np.asarray(jax.vmap(lambda x: fsum_prod(x, b, axis=axis))(A))
+    np.testing.assert_array_equal(vm[1], 2.0 * vm[0])
+    np.testing.assert_array_equal(vm[2], -vm[0])
+    assert np.all(np.abs(vm[0] - exact) <= bound)
 
 
 def test_fsum_prod_refuses_shapes_that_do_not_broadcast():

@@ -32,7 +32,6 @@ __all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split",
            "MIN_PIECE", "POOL_CHUNK", "ENGINE_CHUNK"]
 
 
-
 def _scalar_arg(v, name, minimum, allow_none=False):
     """A concrete integer >= minimum, or a traced integer array (not checked)."""
     if v is None and allow_none:

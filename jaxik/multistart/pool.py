@@ -9,10 +9,9 @@ trials from near but different configurations (other solution branches are often
 Later trials start from random in-limit configurations drawn from a hash of (``seed``, the
 target's pose, the trial number), so a trial's path depends on its target alone
 (:mod:`jaxik.multistart.hash_rng`). With ``q0`` given, trial 0 starts there and every later
-trial at random. A trial ends on
-success, after ``max_iters`` iterations, or when it stalls: :data:`~jaxik.multistart.pool_lanes.SLOW_LIMIT` iterations in a row that do
-not cut the squared residual by :data:`~jaxik.multistart.pool_lanes.SLOW_RATIO`, or the adaptive damping
-factor reaching ``damping_max``.
+trial at random. A trial ends on success, after ``max_iters`` iterations, or when it stalls
+(:mod:`jaxik.multistart.pool_lanes`: ``SLOW_LIMIT`` iterations in a row that do not cut the
+squared residual by ``SLOW_RATIO``, or the adaptive damping factor reaching ``damping_max``).
 
 This is a second loop beside :mod:`jaxik.solvers.driver`, written for the one configuration
 :mod:`jaxik.solvers.lm` computes: its lane state is what that configuration needs and no more

@@ -47,8 +47,8 @@ def fsum(x, axis=-1):
 def fsum_prod(a, b, axis=-1):
     """``fsum(a * b, axis)`` (broadcasting ``a`` and ``b``) without forming the product
     array: each term is the product of one slice of ``a`` and one of ``b``, added in the same
-    order (the same bits as ``fsum(a * b)`` on their own, tested; inside a larger program XLA
-    may still round a fused expression differently in the last bit). Written as
+    order (XLA may fuse a product into its addition, one rounding fewer, so the last bit can
+    differ from ``fsum(a * b)``; a given program always rounds the same way). Written as
     ``fsum(a * b)``, XLA materialises the whole broadcast product before summing its slices
     (a (lanes, 7, 6, 6) array per iteration for ``J J^T`` of a 7-joint arm); slice by slice,
     the products fuse into the additions."""
