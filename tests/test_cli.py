@@ -221,7 +221,7 @@ def test_load_targets_errors(tmp_path):
     T = np.asarray(jaxik.fk(jaxik.load_robot("puma"), np.zeros(6)))[None]
     cases = {
         "nan.csv": ("\n".join([",".join(["1"] * 16), ",".join(["nan"] * 16)]),
-                    r"row 1 \(0-based\) has non-finite"),
+                    r"pose 1 \(0-based\) has non-finite"),
         "row.csv": (",".join(f"{v}" for v in T.reshape(16)[:12]) + ",0,0,1,1", "last row of a 4x4 pose"),
         "hdr.csv": ("a,b,c\n", "no target rows"),
         "ragged.csv": ("1,2,3,4,5,6,7\n" + ",".join(["0"] * 16), r"different numbers of columns \[7, 16\]"),

@@ -354,7 +354,7 @@ def test_bad_paths_and_formats(data, tmp_path):
     np.savetxt(tmp_path / "bad.csv", T, delimiter=",")
     with open_targets(tmp_path / "bad.csv") as r:
         r.read(0, 7)
-        with pytest.raises(ValueError, match="pose 8 has non-finite"):
+        with pytest.raises(ValueError, match=r"pose 7 \(0-based\) has non-finite"):
             r.read(5, 10)
     with pytest.raises(SystemExit, match="--resume needs a stream"):
         main(["solve", "--robot", "puma", "--random", "4", "--resume"])

@@ -222,7 +222,7 @@ def _read_paths(path):
         else:
             A = load_targets(path)
     except ValueError as exc:
-        raise ValueError(f"--poses: {zero_based(str(exc), shift=1)}") from None
+        raise ValueError(f"--poses: {zero_based(str(exc))}") from None
     except OSError as exc:
         raise ValueError(f"--poses: {exc}") from None
     if A.shape[-3] < 2:

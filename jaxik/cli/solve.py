@@ -289,7 +289,7 @@ def _run_stream(args) -> int:
         with stream.open_targets(args.targets) as r:
             n = len(r)
     except ValueError as exc:
-        raise ValueError(f"--targets {zero_based(str(exc), shift=1)}") from None
+        raise ValueError(f"--targets {zero_based(str(exc))}") from None
     share = distributed.process_share(n, chunk, index=index, count=count)
     out = _process_out(args.out, index, count)
     if count > 1:
@@ -309,7 +309,7 @@ def _run_stream(args) -> int:
     except ValueError as exc:
         msg = str(exc)
         if msg.startswith(str(args.targets)):  # a bad row of the file (the reader counts from 1)
-            raise ValueError(f"--targets {zero_based(msg, shift=1)}") from None
+            raise ValueError(f"--targets {zero_based(msg)}") from None
         raise
     except KeyboardInterrupt:
         done = len(stream.part_paths(out))

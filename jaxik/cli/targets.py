@@ -107,7 +107,7 @@ def load_targets(path: str) -> np.ndarray:
                 with open_targets(path) as r:
                     return r.read(0, len(r))
             except ValueError as exc:  # the reader counts rows from 1
-                raise ValueError(zero_based(str(exc), shift=1)) from None
+                raise ValueError(zero_based(str(exc))) from None
         else:
             raise ValueError(f"{path}: unknown file type (use .csv, .txt, .npz, .npy or "
                              f".parquet)")
@@ -116,4 +116,4 @@ def load_targets(path: str) -> np.ndarray:
     try:
         return rows_to_poses(np.asarray(A), str(path))
     except ValueError as exc:  # rows_to_poses counts rows from 1
-        raise ValueError(zero_based(str(exc), shift=1)) from None
+        raise ValueError(zero_based(str(exc))) from None

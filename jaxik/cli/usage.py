@@ -49,15 +49,14 @@ _INDEX2 = re.compile(r"at index \((\d+), (\d+)\)")
 _ROW = re.compile(r"\b(?:row|pose) (\d+)\b(?! \(0-based\))")
 
 
-def zero_based(message: str, shift: int = 0) -> str:
-    """A message about file rows or array indices, with its row numbers counted from 0 and
-    marked so: ``at index (3,)`` becomes ``in row 3 (0-based)``, ``at index (1, 3)`` (a batch
-    of paths) ``in path 1, sample 3 (0-based)``, and ``row N`` / ``pose N`` becomes
-    ``row N-shift (0-based)`` (``shift=1`` for the 1-based rows of
-    :func:`jaxik.stream.readers.rows_to_poses`)."""
+def zero_based(message: str) -> str:
+    """A message about file rows or array indices, with its row numbers marked as counted
+    from 0: ``at index (3,)`` becomes ``in row 3 (0-based)``, ``at index (1, 3)`` (a batch of
+    paths) ``in path 1, sample 3 (0-based)``, and an unmarked ``row N`` / ``pose N`` becomes
+    ``row N (0-based)`` (the readers of :mod:`jaxik.stream.readers` mark theirs already)."""
     message = _INDEX.sub(r"in row \1 (0-based)", message)
     message = _INDEX2.sub(r"in path \1, sample \2 (0-based)", message)
-    return _ROW.sub(lambda m: f"row {int(m.group(1)) - shift} (0-based)", message)
+    return _ROW.sub(lambda m: f"row {m.group(1)} (0-based)", message)
 
 
 def flag_message(exc, flags: dict, default: str | None = None) -> str:

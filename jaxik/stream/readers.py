@@ -22,7 +22,7 @@ def quat_to_matrix(xyz_wxyz) -> np.ndarray:
     n = np.linalg.norm(qv, axis=1, keepdims=True)
     if np.any(~(n >= 1e-9)):
         i = int(np.argmax(~(n[:, 0] >= 1e-9)))
-        raise ValueError(f"row {i + 1}: the quaternion has zero or non-finite norm")
+        raise ValueError(f"row {i} (0-based): the quaternion has zero or non-finite norm")
     w, x, y, z = (qv / n).T
     R = np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -37,7 +37,8 @@ def quat_to_matrix(xyz_wxyz) -> np.ndarray:
 
 def rows_to_poses(A: np.ndarray, what: str, first_row: int = 0) -> np.ndarray:
     """An array of shape (N, 4, 4), (N, 16) or (N, 7) -> poses (N, 4, 4) float64; a bad row
-    is a ``ValueError`` naming ``what`` and the row (1-based, counted from ``first_row``)."""
+    is a ``ValueError`` naming ``what`` and the row (0-based, the row's index in the file: counted
+    from ``first_row``)."""
     A = np.asarray(A)
     if A.dtype.kind not in "fiu":
         raise ValueError(f"{what}: expected numbers, got an array of dtype {A.dtype}")
@@ -51,24 +52,24 @@ def rows_to_poses(A: np.ndarray, what: str, first_row: int = 0) -> np.ndarray:
     elif A.ndim == 2 and A.shape[1] == 7:
         bad = np.nonzero(~np.all(np.isfinite(A), axis=1))[0]
         if bad.size:
-            raise ValueError(f"{what}: row {first_row + bad[0] + 1} has non-finite values")
+            raise ValueError(f"{what}: row {first_row + bad[0]} (0-based) has non-finite values")
         try:
             return quat_to_matrix(A)
         except ValueError as exc:
             msg = str(exc)
             if msg.startswith("row "):
-                r = int(msg.split()[1].rstrip(":"))
-                msg = f"row {first_row + r}:" + msg.split(":", 1)[1]
+                r = int(msg.split()[1])
+                msg = f"row {first_row + r} (0-based):" + msg.split(":", 1)[1]
             raise ValueError(f"{what}: {msg}") from None
     else:
         raise ValueError(f"{what}: expected (N, 4, 4) poses or rows of 16 (row-major 4x4) or 7 "
                          f"(x y z qw qx qy qz) values, got an array of shape {A.shape}")
     bad = np.nonzero(~np.all(np.isfinite(T), axis=(1, 2)))[0]
     if bad.size:
-        raise ValueError(f"{what}: pose {first_row + bad[0] + 1} has non-finite values")
+        raise ValueError(f"{what}: pose {first_row + bad[0]} (0-based) has non-finite values")
     bad = np.nonzero(np.max(np.abs(T[:, 3] - [0, 0, 0, 1]), axis=1) > 1e-6)[0]
     if bad.size:
-        raise ValueError(f"{what}: pose {first_row + bad[0] + 1}: the last row of a 4x4 pose "
+        raise ValueError(f"{what}: pose {first_row + bad[0]} (0-based): the last row of a 4x4 pose "
                          f"must be 0 0 0 1, got {T[bad[0], 3].tolist()}")
     return T
 

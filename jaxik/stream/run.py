@@ -184,6 +184,15 @@ def _fmt_time(s: float) -> str:
 
 
 # ---------------------------------------------------------------------- the stream
+def _same_settings(old: dict, new: dict, what: str, instead: str) -> None:
+    """Refuse to resume ``what`` when its stored manifest ``old`` differs from ``new``
+    (the message names every differing field)."""
+    diff = differences(old, new)
+    if diff:
+        raise ValueError(f"resume: {what} with other settings ({', '.join(diff)} differ); "
+                         f"run without resume to {instead}")
+
+
 def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUNK,
                  resume: bool = False, progress=True, share=None, dtype=None,
                  **solve_kwargs) -> dict:
@@ -264,22 +273,15 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
         if resume and not os.path.isdir(pdir):
             old = read_file_manifest(out_path)     # None: no finished run to keep
             if old is not None:
-                diff = differences(old, manifest)
-                if diff:
-                    raise ValueError(f"resume: {out_path} is a finished run with other "
-                                     f"settings ({', '.join(diff)} differ); run without "
-                                     f"resume to solve it again")
+                _same_settings(old, manifest, f"{out_path} is a finished run",
+                               "solve it again")
                 solved = int(_count_solved(out_path))
                 return dict(n=stop - start, solved=solved, chunks=len(chunks),
                             skipped=len(chunks), new=0, seconds=0.0, out=out_path)
         if os.path.isdir(pdir):
             old = read_parts_manifest(pdir) if resume else None
             if old is not None:
-                diff = differences(old, manifest)
-                if diff:
-                    raise ValueError(f"resume: {pdir} belongs to a run with other settings "
-                                     f"({', '.join(diff)} differ); run without resume to "
-                                     f"start over")
+                _same_settings(old, manifest, f"{pdir} belongs to a run", "start over")
             else:                                  # no run to continue: start over
                 _clear_parts(pdir)
         os.makedirs(pdir, exist_ok=True)
