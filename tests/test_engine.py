@@ -308,3 +308,16 @@ def test_near_orthonormal_tool_is_accepted():
     bad[:3, :3] *= 1.01
     with pytest.raises(ValueError, match="tool"):
         chain.with_tool(bad)
+
+
+def test_race_configs_solve_for_the_callers_end_effector():
+    """A race key names a solver, not an end-effector: every racing config takes the base
+    config's ``ee`` (``seeds="race:..."`` with ``ee=1`` solves for end-effector 1)."""
+    from jaxik.multistart.engine import race_configs
+    chain = jaxik.load_robot("pr2")
+    assert chain.n_ee >= 2
+    base = jaxik.solvers.make_config("JPI-MNI40", ee=1)
+    cfgs = race_configs(chain, ("JPI", "DLS(ADF)-MNI60"), base, jnp.float64)
+    assert [c.ee for c in cfgs] == [1, 1]
+    assert int(cfgs[0].max_iters) == 40 and int(cfgs[1].max_iters) == 60
+    assert [c.method for c in cfgs] == ["jpi", "dls"]

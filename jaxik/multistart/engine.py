@@ -45,15 +45,16 @@ _HAS_CRIT = re.compile(r"(?i)(^|-)(STRICT|THESIS)($|-)")
 
 
 def race_configs(chain: Chain, keys, base: SolverConfig, dtype):
-    """The configs of a ``race`` stage: each key's solver; a key without ``MNI..`` /
-    ``STRICT`` / ``THESIS`` takes the iteration limit and success criterion of ``base``."""
+    """The configs of a ``race`` stage: each key's solver, for the end-effector of ``base``
+    (a key names no end-effector); a key without ``MNI..`` / ``STRICT`` / ``THESIS`` takes the
+    iteration limit and success criterion of ``base``."""
     out = []
     for i, c in enumerate(keys):
         if isinstance(c, SolverConfig):
             cc = c
         else:
             cc = make_config(c)
-            ch = {}
+            ch = {} if cc.ee == base.ee else {"ee": base.ee}
             if not _HAS_MNI.search(c):
                 ch["max_iters"] = base.max_iters
             if not _HAS_CRIT.search(c):
