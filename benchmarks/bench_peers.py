@@ -5,19 +5,26 @@ PR2 right arm, EXO).
 
     python benchmarks/bench_peers.py                   # n = 10000, puma, pa10, pr2_right_arm, exo
     python benchmarks/bench_peers.py --quick --robots puma        # n = 200, one robot
+    python benchmarks/bench_peers.py --sizes 100,1000,10000       # each robot at each size
+    python benchmarks/bench_peers.py --latency-calls 500          # 500 single-target calls
+    python benchmarks/bench_peers.py --latency-calls 0            # no latency rows
     python benchmarks/bench_peers.py --jaxik-config CFG --jaxik-seeds kdtree:10   # one more row
     python benchmarks/bench_peers.py --tol-sweep       # how tight ik_LM's tol must be
 
-Targets: ``jaxik.fk(chain, chain.random_q((n,), seed))`` (seed 1; :func:`benchkit.random_targets`),
-the same for every solver. The peer's robot is built from jaxik's own chain data (per-joint fixed transforms
-``chain.pre`` / ``chain.post``, ``chain.base``, ``chain.tools``, limits
-``chain.nominal_limits()``) as an ``rtb.ETS`` of elementary transforms, and its ``fkine`` is
-checked against ``jaxik.ee_poses`` (1e-9) on random q before anything is timed.
+Batch sizes: ``--sizes`` (comma-separated; it overrides ``--n`` / ``--quick``, which give one
+size) runs the whole comparison at each size n, per robot; the table, ``peers.csv`` and
+``peers.md`` have an ``n`` column. Targets of size n: ``jaxik.fk(chain, chain.random_q((n,),
+seed))`` (seed 1; :func:`benchkit.random_targets`), the same for every solver. The peer's
+robot is built from jaxik's own chain data (per-joint fixed transforms ``chain.pre`` /
+``chain.post``, ``chain.base``, ``chain.tools``, limits ``chain.nominal_limits()``) as an
+``rtb.ETS`` of elementary transforms, and its ``fkine`` is checked against
+``jaxik.ee_poses`` (1e-9) on random q before anything is timed.
 
 jaxik row: ``jaxik.solve_batch(chain, T)``, no config and no seeds (the library's defaults);
-first a cold call on a different target set of the same size (seed + 1), whose time, with
-compilation, is the 'cold 1st call s' column; then the timed call on the targets ('solves/s
-warm'). ``--jaxik-config`` / ``--jaxik-seeds`` add a row with those arguments.
+at each size first a cold call on a different target set of the same size (seed + 1), whose
+time, with compilation, is the 'cold 1st call s' column; then ``--repeat`` timed calls on the
+targets, the fastest of which gives 'solves/s warm'. ``--jaxik-config`` / ``--jaxik-seeds``
+add a row with those arguments.
 
 Peer rows: ``ETS.ik_LM`` (method "chan", random restarts up to ``--slimit`` searches, joint
 limits on, ``tol`` 5e-13 on 1/2 |e|^2, which passes the 1e-6 re-check) in a ``multiprocessing``
@@ -26,14 +33,24 @@ builds its own robot once from the chain's segment items; the targets are split 
 contiguous chunks, one per worker, each solved by a loop of one ``ik_LM`` call per target
 (roboticstoolbox has no batched ``ik_LM``). The time is the wall time of the whole parallel
 map; the pool's start-up (spawning the workers, which import this script, and building the
-robots) is left out of it and reported on its own column.
+robots) is left out of it and reported on its own column; one pool per robot and worker
+count serves every batch size.
 
 Every reported success of both libraries is re-checked with jaxik's FK at the strict
 criterion (position error <= 1e-6 m and rotation angle <= 1e-6 rad, geodesic) and the joint
 limits (limited joints only, as jaxik's solvers enforce them; :func:`benchkit.recheck`): the
-``verified %`` column. 'jaxik/ik_LM' is jaxik's warm solves/s over ik_LM's on the same robot,
-on all workers and on one. The header states the machine (:func:`benchkit.machine_line`: CPU
-model, cores, versions, the load average at the start).
+``verified %`` column. 'jaxik/ik_LM' is jaxik's warm solves/s over ik_LM's on the same robot
+and the same batch size n, on all workers and on one. The header states the machine
+(:func:`benchkit.machine_line`: CPU model, cores, versions, the load average at the start).
+
+Latency (``--latency-calls K``, default 200; 0: off): per robot, K warm single-target calls on
+the targets ``random_targets(chain, K, seed)``, each timed alone, after ``--latency-warmup``
+(20) untimed calls on other targets (the warm-up seed): ``jaxik.solve(chain, T[i])`` (the
+defaults) followed by ``jax.block_until_ready``, against one in-process ``ETS.ik_LM(T[i])``
+call with the batch rows' keyword arguments. Median, p90 and p99 in ms of each, jaxik's median
+over ik_LM's ('jaxik/ik_LM median', a time ratio: below 1 jaxik is faster) and the verified %
+of the answers (the same re-check): a second table, ``peers_latency.csv`` and a section of
+``peers.md``.
 
 roboticstoolbox-python is a benchmark-only dependency. When it is missing the script installs
 it with pip into the running interpreter, with a constraints file that pins the installed
@@ -88,6 +105,9 @@ STRICT_CHECK = dict(pos_tol=POS_TOL, rot_tol=ROT_TOL, range_tol=0.0)
 DEFAULT_TOL = 5e-13
 SWEEP_TOLS = (1e-6, 1e-8, 1e-10, 1e-11, 1e-12, 5e-13, 1e-13)
 FK_CHECK_TOL = 1e-9
+#: single-target latency rows: timed calls per robot and untimed warm-up calls before them
+LATENCY_CALLS = 200
+LATENCY_WARMUP = 20
 
 
 # ---------------------------------------------------------------------- installation
@@ -392,38 +412,166 @@ def _peer_worker_solve(T_chunk):
     return solve_each(_WORKER["solver"], T_chunk, **_WORKER["kw"])
 
 
-def run_peer_pool(items, T, workers: int, kw: dict, api: str = "ets",
-                  start_method: str = "spawn", repeat: int = 1) -> dict:
-    """``ik_LM`` on ``workers`` processes of a ``multiprocessing`` pool: each worker builds
-    the robot of ``items`` once; the targets are split into ``workers`` contiguous chunks
-    (:func:`split_chunks`), one task each. ``seconds`` is the wall time of the whole parallel
-    map (fastest of ``repeat``; answers from the first), ``startup_s`` the time from creating
-    the pool until every worker had built its robot and answered (not in ``seconds``).
-    Returns a dict with ``q`` (N, n_path), ``success``, ``searches``, ``iterations``,
-    ``seconds``, ``startup_s``, ``workers`` and ``pids`` (distinct worker processes seen)."""
-    import multiprocessing as mp
-    ranges = split_chunks(len(T), workers)
-    chunks = [np.ascontiguousarray(T[a:b]) for a, b in ranges]
-    ctx = mp.get_context(start_method)
-    t0 = time.perf_counter()
-    with ctx.Pool(processes=workers, initializer=_peer_worker_init,
-                  initargs=(items, api, kw)) as pool:
-        pids = set()
-        for _ in range(50):   # every worker has run its initializer once it answers a ping
-            pids.update(pool.map(_peer_worker_ready, range(workers), chunksize=1))
-            if len(pids) >= workers:
-                break
-        startup = time.perf_counter() - t0
+class PeerPool:
+    """``with PeerPool(items, workers, kw) as pool: pool.solve(T)``: ``ik_LM`` on ``workers``
+    processes of a ``multiprocessing`` pool, each of which builds the robot of ``items`` once
+    (in its initializer) and warms its solver. Entering the block starts the pool and waits
+    until every worker had built its robot and answered a ping: that time is ``startup_s``
+    (``pids``: the distinct worker processes seen). One pool serves any number of target sets
+    (the batch sizes of a robot), so the start-up is paid once per robot and worker count."""
+
+    def __init__(self, items, workers: int, kw: dict, api: str = "ets",
+                 start_method: str = "spawn"):
+        self.items, self.workers, self.kw = items, int(workers), dict(kw)
+        self.api, self.start_method = api, start_method
+        self.pool, self.startup_s, self.pids = None, None, []
+
+    def __enter__(self):
+        import multiprocessing as mp
+        ctx = mp.get_context(self.start_method)
+        t0 = time.perf_counter()
+        self.pool = ctx.Pool(processes=self.workers, initializer=_peer_worker_init,
+                             initargs=(self.items, self.api, self.kw))
+        try:
+            pids = set()
+            for _ in range(50):  # every worker has run its initializer once it answers a ping
+                pids.update(self.pool.map(_peer_worker_ready, range(self.workers),
+                                          chunksize=1))
+                if len(pids) >= self.workers:
+                    break
+        except BaseException:
+            self.pool.terminate()
+            raise
+        self.startup_s = time.perf_counter() - t0
+        self.pids = sorted(pids)
+        return self
+
+    def __exit__(self, *exc):
+        self.pool.terminate()
+        self.pool.join()
+        return False
+
+    def solve(self, T, repeat: int = 1) -> dict:
+        """The targets ``T`` split into ``workers`` contiguous chunks (:func:`split_chunks`),
+        one task each. ``seconds`` is the wall time of the whole parallel map (fastest of
+        ``repeat``; answers from the first pass). Returns a dict with ``q`` (N, n_path),
+        ``success``, ``searches``, ``iterations``, ``seconds``, ``startup_s`` (the pool's),
+        ``workers`` and ``pids``."""
+        ranges = split_chunks(len(T), self.workers)
+        chunks = [np.ascontiguousarray(T[a:b]) for a, b in ranges]
         best = np.inf
         for r in range(max(int(repeat), 1)):
             t1 = time.perf_counter()
-            parts = pool.map(_peer_worker_solve, chunks, chunksize=1)
+            parts = self.pool.map(_peer_worker_solve, chunks, chunksize=1)
             best = min(best, time.perf_counter() - t1)
             if r == 0:
                 first = parts
-    q, ok, searches, iters = merge_chunks(first, ranges, len(T))
-    return dict(q=q, success=ok, searches=searches, iterations=iters, seconds=best,
-                startup_s=startup, workers=workers, pids=sorted(pids))
+        q, ok, searches, iters = merge_chunks(first, ranges, len(T))
+        return dict(q=q, success=ok, searches=searches, iterations=iters, seconds=best,
+                    startup_s=self.startup_s, workers=self.workers, pids=list(self.pids))
+
+
+def run_peer_pool(items, T, workers: int, kw: dict, api: str = "ets",
+                  start_method: str = "spawn", repeat: int = 1) -> dict:
+    """One target set on a fresh :class:`PeerPool`: ``ik_LM`` on ``workers`` processes, each
+    building the robot of ``items`` once; ``seconds`` is the wall time of the whole parallel
+    map (fastest of ``repeat``; answers from the first), ``startup_s`` the time from creating
+    the pool until every worker had built its robot and answered (not in ``seconds``).
+    Returns :meth:`PeerPool.solve`'s dict."""
+    with PeerPool(items, workers, kw, api, start_method) as pool:
+        return pool.solve(T, repeat)
+
+
+# ---------------------------------------------------------------------- latency
+def time_each(call, targets, finish=None):
+    """``call(t)`` for every target in turn, each timed alone (``time.perf_counter``) until
+    ``finish(result)`` returns (e.g. ``jax.block_until_ready``; None: nothing). Returns
+    ``(results (list), seconds (numpy array, one per target))``."""
+    outs, secs = [], np.zeros(len(targets))
+    for i, t in enumerate(targets):
+        t0 = time.perf_counter()
+        out = call(t)
+        if finish is not None:
+            finish(out)
+        secs[i] = time.perf_counter() - t0
+        outs.append(out)
+    return outs, secs
+
+
+def latency_stats(seconds) -> dict:
+    """``calls``, ``median_ms``, ``p90_ms``, ``p99_ms`` (``numpy.percentile``, linear
+    interpolation) of per-call times given in seconds; nan for no calls."""
+    ms = 1e3 * np.asarray(seconds, float).ravel()
+    if ms.size == 0:
+        return dict(calls=0, median_ms=float("nan"), p90_ms=float("nan"), p99_ms=float("nan"))
+    p50, p90, p99 = np.percentile(ms, [50, 90, 99])
+    return dict(calls=int(ms.size), median_ms=float(p50), p90_ms=float(p90),
+                p99_ms=float(p99))
+
+
+def latency_row(robot: str, jaxik_part: dict, peer_part: dict | None = None,
+                notes: str = "") -> dict:
+    """One row of the latency table. ``jaxik_part`` / ``peer_part``: :func:`latency_stats`
+    plus ``reported`` and ``verified`` (%); ``peer_part`` None (no roboticstoolbox) leaves
+    the ik_LM columns and the ratio empty. ``x_median`` is jaxik's median over ik_LM's (a time
+    ratio: below 1, jaxik answers one target faster)."""
+    keys = ("median_ms", "p90_ms", "p99_ms", "reported", "verified")
+    row = dict(robot=robot, calls=jaxik_part.get("calls"))
+    row.update({f"jaxik_{k}": jaxik_part.get(k) for k in keys})
+    row.update({f"rtb_{k}": (peer_part or {}).get(k) for k in keys})
+    a, b = row["jaxik_median_ms"], row["rtb_median_ms"]
+    row["x_median"] = (a / b if a is not None and b is not None and b > 0 else None)
+    row["notes"] = notes
+    return row
+
+
+LATENCY_FIELDS = ["robot", "calls", "jaxik_median_ms", "jaxik_p90_ms", "jaxik_p99_ms",
+                  "jaxik_reported", "jaxik_verified", "rtb_median_ms", "rtb_p90_ms",
+                  "rtb_p99_ms", "rtb_reported", "rtb_verified", "x_median", "notes"]
+
+
+def latency_columns():
+    """The latency table's columns: ``(header, format spec, row key)``."""
+    return [("robot", ""), ("calls", "d"),
+            ("jaxik median ms", ".3f", "jaxik_median_ms"), ("jaxik p90 ms", ".3f", "jaxik_p90_ms"),
+            ("jaxik p99 ms", ".3f", "jaxik_p99_ms"), ("jaxik verified %", ".2f", "jaxik_verified"),
+            ("ik_LM median ms", ".3f", "rtb_median_ms"), ("ik_LM p90 ms", ".3f", "rtb_p90_ms"),
+            ("ik_LM p99 ms", ".3f", "rtb_p99_ms"), ("ik_LM verified %", ".2f", "rtb_verified"),
+            ("jaxik/ik_LM median", ".2f", "x_median")]
+
+
+def run_jaxik_latency(chain, T, T_warmup, kwargs=None):
+    """Warm single-target latency of ``jaxik.solve(chain, T[i], **kwargs)`` followed by
+    ``jax.block_until_ready``: first one call per ``T_warmup`` target (untimed: compilation
+    and warm-up), then one timed call per target of ``T``. Returns ``(q (K, dof), success (K,),
+    seconds (K,), compilations during the timed calls)``."""
+    kwargs = dict(kwargs or {})
+
+    def call(t):
+        return jaxik.solve(chain, t, **kwargs)
+
+    time_each(call, T_warmup, jax.block_until_ready)
+    with benchkit.count_compiles() as cc:
+        outs, secs = time_each(call, T, jax.block_until_ready)
+    q = np.stack([np.asarray(o.q, float) for o in outs]) if outs else np.zeros((0, chain.dof))
+    ok = np.array([bool(o.success) for o in outs], bool)
+    return q, ok, secs, cc.count
+
+
+def run_peer_latency(solver, T, T_warmup, joints_full, dof, **kw):
+    """Warm single-target latency of one in-process ``solver(T[i], **kw)`` call (``ETS.ik_LM``)
+    after one untimed call per ``T_warmup`` target. Returns ``(q (K, dof), reported success
+    (K,), seconds (K,))``; joints off the path stay 0."""
+    def call(t):
+        return solver(np.ascontiguousarray(t), **kw)
+
+    time_each(call, T_warmup)
+    outs, secs = time_each(call, T)
+    q = np.zeros((len(T), dof))
+    for i, sol in enumerate(outs):
+        q[i, joints_full] = np.asarray(sol.q, float)[:len(joints_full)]
+    ok = np.array([bool(sol.success) for sol in outs], bool)
+    return q, ok, secs
 
 
 def peer_kwargs(a, tol=None):
@@ -431,24 +579,69 @@ def peer_kwargs(a, tol=None):
                 joint_limits=True, method="chan", k=a.k)
 
 
-# ---------------------------------------------------------------------- tables
+# ---------------------------------------------------------------------- sizes, tables
+def parse_sizes(text: str) -> list:
+    """The batch sizes of ``--sizes``: comma-separated positive integers (``"100,1000,10000"``;
+    spaces and ``_`` digit separators allowed), in the order given. Raises ValueError on an
+    empty list, a value that is not a positive integer, or a size given twice."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if not any(parts):
+        raise ValueError(f"--sizes needs at least one size, got {text!r}")
+    sizes = []
+    for p in parts:
+        if not p:
+            raise ValueError(f"--sizes has an empty entry: {text!r}")
+        try:
+            v = int(p)
+        except ValueError:
+            raise ValueError(f"--sizes takes positive integers, got {p!r}") from None
+        if v < 1:
+            raise ValueError(f"--sizes takes positive integers, got {v}")
+        if v in sizes:
+            raise ValueError(f"--sizes lists {v} twice")
+        sizes.append(v)
+    return sizes
+
+
+def batch_sizes(sizes: str | None, n: int, quick: bool = False) -> list:
+    """The batch sizes of a run: ``--sizes`` when given (:func:`parse_sizes`; it wins over
+    ``--n`` / ``--quick``), else the single size 200 with ``--quick`` or ``n``."""
+    if sizes:
+        return parse_sizes(sizes)
+    n = 200 if quick else int(n)
+    if n < 1:
+        raise ValueError(f"--n must be positive, got {n}")
+    return [n]
+
+
+def order_rows(rows, robots, sizes):
+    """``rows`` sorted by robot (in ``robots``' order), then batch size (in ``sizes``'
+    order), rows of the same robot and size keeping their order (jaxik first, as run)."""
+    rpos = {r: i for i, r in enumerate(robots)}
+    npos = {n: i for i, n in enumerate(sizes)}
+    return sorted(rows, key=lambda r: (rpos.get(r["robot"], len(rpos)),
+                                       npos.get(r.get("n"), len(npos))))
+
+
 def add_ratios(rows, parallel_workers: int):
     """Set ``x_parallel`` / ``x_single`` on every jaxik row: its warm solves/s divided by
-    those of the same robot's ``ik_LM`` row on ``parallel_workers`` workers / on one worker
-    (None where that row is missing). Returns ``rows``."""
+    those of the ``ik_LM`` (ETS) row of the same robot and the same batch size ``n`` on
+    ``parallel_workers`` workers / on one worker (None where that row is missing). Returns
+    ``rows``."""
     for r in rows:
         if r["library"] != "jaxik":
             continue
         for key, w in (("x_parallel", parallel_workers), ("x_single", 1)):
             peer = [p for p in rows if p["library"] == "rtb" and p["robot"] == r["robot"]
-                    and p["workers"] == w and p.get("api", "ets") == "ets"]
+                    and p.get("n") == r.get("n") and p["workers"] == w
+                    and p.get("api", "ets") == "ets"]
             r[key] = r["solves_per_s"] / peer[0]["solves_per_s"] if peer else None
     return rows
 
 
 def table_columns(parallel_workers: int):
     """The result table's columns: ``(header, format spec, row key)`` (``""``: text)."""
-    return [("robot", ""), ("solver", ""), ("workers", "d"),
+    return [("robot", ""), ("n", "d"), ("solver", ""), ("workers", "d"),
             ("success %", ".2f", "reported"), ("verified %", ".2f", "verified"),
             ("false ok", "d", "false_successes"), ("solves/s warm", ".0f", "solves_per_s"),
             ("verified/s", ".0f", "verified_per_s"), ("run s", ".3f", "seconds"),
@@ -486,15 +679,24 @@ def tol_sweep(rtb, a, robots):
     return out
 
 
+def _sizes_text(sizes) -> str:
+    return ", ".join(str(n) for n in sizes)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--n", type=int, default=10000, help="targets per robot (default 10000)")
+    ap.add_argument("--n", type=int, default=10000,
+                    help="targets per robot, one batch size (default 10000)")
     ap.add_argument("--quick", action="store_true", help="n = 200")
+    ap.add_argument("--sizes", default="",
+                    help="comma-separated batch sizes, e.g. 100,1000,10000: the comparison at "
+                         "each (overrides --n / --quick)")
     ap.add_argument("--robots", default=",".join(ROBOTS),
                     help=f"comma-separated robot names (default {','.join(ROBOTS)})")
     ap.add_argument("--seed", type=int, default=1, help="seed of the random target configs")
     ap.add_argument("--warmup-seed", type=int, default=None,
-                    help="seed of jaxik's warm-up (cold call) target set (default seed + 1)")
+                    help="seed of jaxik's warm-up (cold call) target set and of the latency "
+                         "warm-up targets (default seed + 1)")
     ap.add_argument("--jaxik-config", default="",
                     help="also time solve_batch with this config (a row of its own)")
     ap.add_argument("--jaxik-seeds", default="",
@@ -516,6 +718,12 @@ def main(argv=None):
                          "which wraps each target in a spatialmath SE3 first)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="timed passes per solver; the fastest is reported (shared machines)")
+    ap.add_argument("--latency-calls", type=int, default=LATENCY_CALLS,
+                    help=f"timed single-target calls per robot of the latency row (default "
+                         f"{LATENCY_CALLS}; 0: no latency rows)")
+    ap.add_argument("--latency-warmup", type=int, default=LATENCY_WARMUP,
+                    help=f"untimed single-target calls before them, on other targets "
+                         f"(default {LATENCY_WARMUP})")
     ap.add_argument("--tol-sweep", action="store_true",
                     help="only sweep ik_LM's tol and show which values pass the strict check")
     ap.add_argument("--sweep-n", type=int, default=500)
@@ -523,11 +731,14 @@ def main(argv=None):
                     help=f"do not pip-install {PEER_PACKAGE} when missing (jaxik rows only)")
     ap.add_argument("--out", default=str(_REPO / "benchmarks" / "out"))
     a = ap.parse_args(argv)
-    n = 200 if a.quick else a.n
-    if n < 1:
-        raise SystemExit(f"bench_peers: --n must be positive, got {n}")
+    try:
+        sizes = batch_sizes(a.sizes, a.n, a.quick)
+    except ValueError as exc:
+        raise SystemExit(f"bench_peers: {exc}") from None
     if a.workers < 1:
         raise SystemExit(f"bench_peers: --workers must be positive, got {a.workers}")
+    if a.latency_calls < 0 or a.latency_warmup < 0:
+        raise SystemExit("bench_peers: --latency-calls and --latency-warmup must be >= 0")
     robots = [r for r in a.robots.split(",") if r]
     unknown = [r for r in robots if r not in jaxik.robot_names()]
     if unknown:
@@ -558,13 +769,19 @@ def main(argv=None):
     peer_desc = (f"ik_LM method=chan k={a.k:g} tol={a.tol:g} ilimit={a.ilimit} "
                  f"slimit={a.slimit} joint_limits=True")
     worker_counts = sorted({1, int(a.workers)})
-    print(f"n={n} targets per robot (seed {a.seed}; jaxik's cold call on seed {warm_seed}); "
+    K, W = int(a.latency_calls), int(a.latency_warmup)
+    print(f"batch sizes n = {_sizes_text(sizes)} targets per robot (seed {a.seed}; jaxik's "
+          f"cold call on another set of the same size, seed {warm_seed}); "
           f"jaxik rows: {', '.join(jaxik_label(k) for k in jaxik_runs) or 'none'}; "
           f"peer {peer_desc} on {' and '.join(map(str, worker_counts))} worker process(es) "
           f"({a.start_method}), targets split into contiguous chunks")
+    if K:
+        print(f"latency: {K} warm single-target calls per robot (seed {a.seed}) after {W} "
+              f"warm-up calls (seed {warm_seed}): jaxik.solve(chain, T[i]) + "
+              "block_until_ready" + (" vs one in-process ETS.ik_LM call" if rtb else ""))
     print(f"success is re-checked with jaxik FK: pos <= {POS_TOL:g} m, rot <= {ROT_TOL:g} rad, "
           "limited joints in range ('verified %')", flush=True)
-    rows = []
+    rows, lat_rows = [], []
 
     def record(name, solver, chain, T, q, ok, dt, library, workers=None, first=None,
                startup=None, api="ets", notes=""):
@@ -576,68 +793,126 @@ def main(argv=None):
                    seconds=dt, first_call_s=first, startup_s=startup, x_parallel=None,
                    x_single=None, notes=notes)
         rows.append(row)
-        print(f"  {name}: {solver}" + ("" if workers is None else f" x{workers}")
+        print(f"  {name} n={len(T)}: {solver}" + ("" if workers is None else f" x{workers}")
               + f": verified {row['verified']:.2f} %, {row['solves_per_s']:.0f} solves/s warm"
               + ("" if first is None else f", cold first call {first:.2f} s")
               + ("" if startup is None else f", pool start-up {startup:.2f} s"), flush=True)
 
+    def latency_part(chain, T, q, ok, secs):
+        chk = recheck(chain, q, T, ok, **STRICT_CHECK)
+        return dict(latency_stats(secs), reported=100 * ok.mean(),
+                    verified=100 * chk["verified"].mean(), false=chk["false"])
+
     for name in robots:
         chain = jaxik.load_robot(name)
-        T = random_targets(chain, n, a.seed)
-        T_warm = random_targets(chain, n, warm_seed)
-        for kw in jaxik_runs:
-            res, q, ok, cold, dt = run_jaxik(chain, T, T_warm, kw, a.repeat)
-            record(name, jaxik_label(kw), chain, T, q, ok, dt, "jaxik", first=cold,
-                   notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
-                         f"load {load1():.2f}")
-        if rtb is None:
-            continue
-        ets, robot, joints = build_peer(rtb, chain)
-        fk_err = check_peer_fk(chain, ets, robot, joints)
-        items, _ = serial_segments(chain)
-        for api in apis:
-            label = f"rtb {'ETS' if api == 'ets' else 'Robot'}.ik_LM"
-            for w in worker_counts:
-                out = run_peer_pool(items, T, w, pk, api, a.start_method, a.repeat)
-                q = np.zeros((n, chain.dof))
-                q[:, joints] = out["q"][:, :len(joints)]
-                record(name, label, chain, T, q, out["success"], out["seconds"], "rtb",
-                       workers=w, startup=out["startup_s"], api=api,
-                       notes=f"{peer_desc}; {len(out['pids'])} worker processes seen; "
-                             f"fkine vs jaxik {fk_err:.1e}; mean searches "
-                             f"{out['searches'].mean():.2f}, mean iterations "
-                             f"{out['iterations'].mean():.1f}; load {load1():.2f}")
+        targets = {n: random_targets(chain, n, a.seed) for n in sizes}
+        for n in sizes:
+            T_warm = random_targets(chain, n, warm_seed)
+            for kw in jaxik_runs:
+                res, q, ok, cold, dt = run_jaxik(chain, targets[n], T_warm, kw, a.repeat)
+                record(name, jaxik_label(kw), chain, targets[n], q, ok, dt, "jaxik",
+                       first=cold,
+                       notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
+                             f"load {load1():.2f}")
+        ets = joints = None
+        if rtb is not None:
+            ets, robot, joints = build_peer(rtb, chain)
+            fk_err = check_peer_fk(chain, ets, robot, joints)
+            items, _ = serial_segments(chain)
+            for api in apis:
+                label = f"rtb {'ETS' if api == 'ets' else 'Robot'}.ik_LM"
+                for w in worker_counts:
+                    with PeerPool(items, w, pk, api, a.start_method) as pool:
+                        for n in sizes:
+                            out = pool.solve(targets[n], a.repeat)
+                            q = np.zeros((n, chain.dof))
+                            q[:, joints] = out["q"][:, :len(joints)]
+                            record(name, label, chain, targets[n], q, out["success"],
+                                   out["seconds"], "rtb", workers=w,
+                                   startup=out["startup_s"], api=api,
+                                   notes=f"{peer_desc}; {len(out['pids'])} worker processes "
+                                         f"seen (pool shared by the sizes); fkine vs jaxik "
+                                         f"{fk_err:.1e}; mean searches "
+                                         f"{out['searches'].mean():.2f}, mean iterations "
+                                         f"{out['iterations'].mean():.1f}; load {load1():.2f}")
+        if K:
+            T_lat = random_targets(chain, K, a.seed)
+            T_lat_warm = random_targets(chain, W, warm_seed) if W else T_lat[:0]
+            q, ok, secs, ncomp = run_jaxik_latency(chain, T_lat, T_lat_warm)
+            jx = latency_part(chain, T_lat, q, ok, secs)
+            pr = None
+            if rtb is not None:
+                q, ok, secs = run_peer_latency(ets.ik_LM, T_lat, T_lat_warm, joints, chain.dof,
+                                               **pk)
+                pr = latency_part(chain, T_lat, q, ok, secs)
+            lr = latency_row(name, jx, pr,
+                             notes=f"{W} warm-up calls; {ncomp} XLA compilations during "
+                                   f"jaxik's timed calls; false ok jaxik {jx['false']}"
+                                   + ("" if pr is None else f", ik_LM {pr['false']}")
+                                   + f"; load {load1():.2f}")
+            lat_rows.append(lr)
+            print(f"  {name} latency ({K} calls): jaxik median {lr['jaxik_median_ms']:.3f} ms"
+                  f" (verified {lr['jaxik_verified']:.2f} %)"
+                  + ("" if pr is None else
+                     f", ik_LM median {lr['rtb_median_ms']:.3f} ms (verified "
+                     f"{lr['rtb_verified']:.2f} %), jaxik/ik_LM {lr['x_median']:.2f}"),
+                  flush=True)
 
+    rows = order_rows(rows, robots, sizes)
     add_ratios(rows, int(a.workers))
     cols = table_columns(int(a.workers))
     print()
     print(benchkit.format_table(cols, rows))
+    lcols = latency_columns()
+    if lat_rows:
+        print()
+        print(benchkit.format_table(lcols, lat_rows))
     out = Path(a.out)
-    fields = ["robot", "solver", "workers", "n", "reported", "verified", "false_successes",
+    fields = ["robot", "n", "solver", "workers", "reported", "verified", "false_successes",
               "solves_per_s", "verified_per_s", "seconds", "first_call_s", "startup_s",
               "x_parallel", "x_single", "notes"]
     benchkit.write_csv(out / "peers.csv", fields, rows)
-    md = [f"# jaxik vs roboticstoolbox-python ik_LM (n = {n} per robot)", "", header, "",
-          f"- targets: `jaxik.fk(chain, chain.random_q(({n},), seed={a.seed}))`, the "
-          "same for every solver",
+    written = [out / "peers.csv"]
+    if lat_rows:
+        written.append(benchkit.write_csv(out / "peers_latency.csv", LATENCY_FIELDS, lat_rows))
+    md = [f"# jaxik vs roboticstoolbox-python ik_LM (n = {_sizes_text(sizes)} per robot)", "",
+          header, "",
+          f"- batch sizes n = {_sizes_text(sizes)}; targets of size n: "
+          f"`jaxik.fk(chain, chain.random_q((n,), seed={a.seed}))`, the same for every solver",
           "- jaxik: " + "; ".join(f"`{jaxik_label(k)}`" for k in jaxik_runs)
-          + f"; 'cold 1st call s' is a first call on another {n} targets (seed {warm_seed}; "
-          "compilation included), 'run s' the fastest timed call after it",
+          + f"; 'cold 1st call s' is a first call on another n targets (seed {warm_seed}; "
+          "compilation for that size included), 'run s' the fastest timed call after it",
           f"- peer: {peer_desc}; one call per target in a `multiprocessing` pool "
           f"({a.start_method}) of 1 and of {a.workers} worker processes (os.cpu_count() = "
           f"{os.cpu_count()}), each building its own `rtb.ETS` from jaxik's chain data once; "
-          "the targets in contiguous chunks, one per worker; 'run s' is the wall time of the "
-          "whole parallel map, 'pool start-up s' (not in 'run s') the time until every worker "
-          f"had built its robot; fkine checked against `jaxik.ee_poses` to {FK_CHECK_TOL:g}",
+          "one pool per robot and worker count, shared by the sizes; the targets in contiguous "
+          "chunks, one per worker; 'run s' is the wall time of the whole parallel map, "
+          "'pool start-up s' (not in 'run s') the time until every worker had built its robot "
+          f"(the same on each size's row); fkine checked against `jaxik.ee_poses` to "
+          f"{FK_CHECK_TOL:g}",
           f"- 'verified': reported success re-checked with jaxik FK (pos <= {POS_TOL:g} m, "
           f"rot <= {ROT_TOL:g} rad, limited joints in range); 'false ok': reported but not "
           "verified; 'verified/s' = verified solves per second",
-          "- 'jaxik/ik_LM': jaxik's warm solves/s over ik_LM's on the same robot",
+          "- 'jaxik/ik_LM': jaxik's warm solves/s over ik_LM's on the same robot and the same n",
           f"- wall-clock timings, fastest of {max(a.repeat, 1)} timed pass(es), on the "
           "machine above (it may have been shared with other work: see the load average)", "",
           benchkit.format_markdown(cols + [("notes", "")], rows), ""]
+    if lat_rows:
+        md += ["## Single-target latency", "",
+               f"- {K} warm calls per robot, one target each (`jaxik.fk(chain, "
+               f"chain.random_q(({K},), seed={a.seed}))`), after {W} untimed warm-up calls on "
+               f"other targets (seed {warm_seed})",
+               "- jaxik: `jaxik.solve(chain, T[i])` (the defaults) followed by "
+               "`jax.block_until_ready`; "
+               + (f"ik_LM: one in-process `ETS.ik_LM(T[i])` call ({peer_desc})"
+                  if rtb is not None else "ik_LM: not installed"),
+               "- median, p90, p99 of the per-call wall times in ms (`numpy.percentile`, "
+               "linear); 'jaxik/ik_LM median' is jaxik's median time over ik_LM's (below 1: "
+               "jaxik is faster); 'verified %' as above", "",
+               benchkit.format_markdown(lcols + [("notes", "")], lat_rows), ""]
     (out / "peers.md").write_text("\n".join(md))
-    print(f"wrote {out / 'peers.csv'} and {out / 'peers.md'}")
+    written.append(out / "peers.md")
+    print("wrote " + ", ".join(map(str, written)))
 
 
 if __name__ == "__main__":

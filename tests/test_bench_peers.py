@@ -353,3 +353,194 @@ def test_parallel_ik_lm_pool_round_trip(monkeypatch):
     q[:, joints] = out["q"]
     chk = mod.recheck(chain, q, T, out["success"], **mod.STRICT_CHECK)
     assert out["success"].all() and chk["verified"].all()
+
+
+# ---------------------------------------------------------------------- batch sizes
+def test_parse_sizes_in_order(bp):
+    assert bp.parse_sizes("100,1000,10000") == [100, 1000, 10000]
+    assert bp.parse_sizes(" 300 , 100") == [300, 100]
+    assert bp.parse_sizes("10_000") == [10000]
+    assert bp.parse_sizes("7") == [7]
+
+
+@pytest.mark.parametrize("text,match", [("", "at least one"), (",", "at least one"),
+                                        ("100,,200", "empty"), ("100,abc", "positive"),
+                                        ("1e4", "positive"), ("0", "positive"),
+                                        ("-5,10", "positive"), ("100,200,100", "twice")])
+def test_parse_sizes_refuses_bad_lists(bp, text, match):
+    with pytest.raises(ValueError, match=match):
+        bp.parse_sizes(text)
+
+
+def test_batch_sizes_sizes_win_over_n_and_quick(bp):
+    assert bp.batch_sizes("100,300", 10000, quick=True) == [100, 300]
+    assert bp.batch_sizes("", 10000) == [10000]
+    assert bp.batch_sizes(None, 10000, quick=True) == [200]
+    assert bp.batch_sizes("", 42) == [42]
+    with pytest.raises(ValueError, match="--n"):
+        bp.batch_sizes("", 0)
+
+
+def test_main_refuses_bad_sizes_before_any_work(bp):
+    with pytest.raises(SystemExit, match="twice"):
+        bp.main(["--sizes", "100,100", "--no-install"])
+    with pytest.raises(SystemExit, match="--n must be positive"):
+        bp.main(["--n", "0", "--no-install"])
+    with pytest.raises(SystemExit, match="latency"):
+        bp.main(["--latency-calls", "-1", "--no-install"])
+
+
+def test_add_ratios_pairs_rows_of_the_same_robot_and_size(bp):
+    rows = [_row("puma", "jaxik", 3000.0, n=100), _row("puma", "jaxik", 40000.0, n=1000),
+            _row("puma", "rtb", 1000.0, workers=2, n=100),
+            _row("puma", "rtb", 8000.0, workers=2, n=1000),
+            _row("puma", "rtb", 600.0, workers=1, n=100),
+            _row("puma", "rtb", 5000.0, workers=1, n=1000),
+            _row("pa10", "jaxik", 9999.0, n=100),
+            _row("pa10", "rtb", 100.0, workers=2, n=1000)]   # another size: no pair
+    bp.add_ratios(rows, 2)
+    assert rows[0]["x_parallel"] == pytest.approx(3.0)
+    assert rows[0]["x_single"] == pytest.approx(5.0)
+    assert rows[1]["x_parallel"] == pytest.approx(5.0)
+    assert rows[1]["x_single"] == pytest.approx(8.0)
+    assert rows[6]["x_parallel"] is None and rows[6]["x_single"] is None
+
+
+def test_order_rows_by_robot_then_size_keeping_run_order(bp):
+    rows = [_row("puma", "jaxik", 1.0, n=100), _row("puma", "jaxik", 2.0, n=300),
+            _row("pa10", "jaxik", 3.0, n=300), _row("puma", "rtb", 4.0, workers=1, n=100),
+            _row("puma", "rtb", 5.0, workers=1, n=300), _row("pa10", "rtb", 6.0, n=300),
+            _row("puma", "rtb", 7.0, workers=2, n=100)]
+    got = bp.order_rows(rows, ["puma", "pa10"], [100, 300])
+    assert [r["solves_per_s"] for r in got] == [1.0, 4.0, 7.0, 2.0, 5.0, 3.0, 6.0]
+
+
+def test_table_has_an_n_column(bp):
+    cols = bp.table_columns(2)
+    assert [c[0] for c in cols][:3] == ["robot", "n", "solver"]
+    md = bp.benchkit.format_markdown(cols, [_row("puma", "jaxik", 30000.0, n=300)])
+    cells = [c.strip() for c in md.splitlines()[2].strip("|").split("|")]
+    assert cells[:2] == ["puma", "300"]
+
+
+# ---------------------------------------------------------------------- latency
+def test_time_each_times_every_call_and_finishes_it(bp):
+    seen, finished = [], []
+
+    def call(t):
+        seen.append(t)
+        return 10 * t
+
+    outs, secs = bp.time_each(call, [1, 2, 3], finished.append)
+    assert seen == [1, 2, 3] and outs == [10, 20, 30] and finished == [10, 20, 30]
+    assert secs.shape == (3,) and np.all(secs >= 0)
+    outs, secs = bp.time_each(call, [])
+    assert outs == [] and secs.shape == (0,)
+
+
+def test_latency_stats_percentiles_in_ms(bp):
+    st = bp.latency_stats(np.arange(1, 101) * 1e-3)       # 1 .. 100 ms
+    assert st["calls"] == 100
+    assert st["median_ms"] == pytest.approx(50.5)
+    assert st["p90_ms"] == pytest.approx(90.1)
+    assert st["p99_ms"] == pytest.approx(99.01)
+    one = bp.latency_stats([0.002])
+    assert one == dict(calls=1, median_ms=pytest.approx(2.0), p90_ms=pytest.approx(2.0),
+                       p99_ms=pytest.approx(2.0))
+    empty = bp.latency_stats([])
+    assert empty["calls"] == 0 and np.isnan(empty["median_ms"]) and np.isnan(empty["p99_ms"])
+
+
+def test_latency_row_ratio_of_medians(bp):
+    jx = dict(bp.latency_stats([0.001, 0.002, 0.003]), reported=100.0, verified=100.0)
+    pr = dict(bp.latency_stats([0.004, 0.004, 0.005]), reported=100.0, verified=98.0)
+    row = bp.latency_row("puma", jx, pr, notes="x")
+    assert row["robot"] == "puma" and row["calls"] == 3 and row["notes"] == "x"
+    assert row["jaxik_median_ms"] == pytest.approx(2.0)
+    assert row["rtb_median_ms"] == pytest.approx(4.0)
+    assert row["x_median"] == pytest.approx(0.5)
+    assert row["rtb_verified"] == 98.0
+    assert set(bp.LATENCY_FIELDS) <= set(row)
+    alone = bp.latency_row("pa10", jx)
+    assert alone["x_median"] is None and alone["rtb_median_ms"] is None
+    md = bp.benchkit.format_markdown(bp.latency_columns(), [row, alone]).splitlines()
+    names = [c[0] for c in bp.latency_columns()]
+    got = dict(zip(names, [c.strip() for c in md[2].strip("|").split("|")]))
+    assert got["jaxik median ms"] == "2.000" and got["ik_LM median ms"] == "4.000"
+    assert got["jaxik/ik_LM median"] == "0.50" and got["ik_LM verified %"] == "98.00"
+    got = dict(zip(names, [c.strip() for c in md[3].strip("|").split("|")]))
+    assert got["ik_LM median ms"] == "" and got["jaxik/ik_LM median"] == ""
+
+
+def test_run_peer_latency_warms_up_then_times_each_target(bp):
+    T, T_warm = _targets(4, seed=2), _targets(3, seed=9)
+    calls = []
+
+    def solver(t, shift=0.0):
+        calls.append(t[:3, 3].copy())
+        return _fake_solver(t, shift)
+
+    q, ok, secs = bp.run_peer_latency(solver, T, T_warm, [2, 0, 5], 6, shift=0.25)
+    assert len(calls) == 7                                  # 3 warm-up + 4 timed
+    np.testing.assert_array_equal(np.array(calls[:3]), T_warm[:, :3, 3])
+    assert q.shape == (4, 6) and secs.shape == (4,)
+    np.testing.assert_array_equal(q[:, [2, 0, 5]], T[:, :3, 3] + [0, 0, 0.25])
+    np.testing.assert_array_equal(q[:, [1, 3, 4]], 0)
+    np.testing.assert_array_equal(ok, T[:, 0, 3] > 0)
+
+
+def test_main_writes_sizes_and_latency_tables(bp, monkeypatch, tmp_path, capsys):
+    """main's wiring with jaxik's solves faked (no compilation, no roboticstoolbox): one row
+    per size with its n, the latency table and file, the sizes in the markdown header."""
+    sizes_seen, lat_seen = [], []
+
+    class _Res:
+        iterations = np.zeros(1)
+
+    def fake_run_jaxik(chain, T, T_warmup, kwargs=None, repeat=1):
+        assert T.shape == T_warmup.shape and not np.allclose(T, T_warmup)
+        sizes_seen.append((len(T), repeat))
+        return _Res(), np.zeros((len(T), chain.dof)), np.zeros(len(T), bool), 1.5, 0.01
+
+    def fake_latency(chain, T, T_warmup, kwargs=None):
+        lat_seen.append((len(T), len(T_warmup)))
+        return (np.zeros((len(T), chain.dof)), np.zeros(len(T), bool),
+                np.full(len(T), 1e-3), 0)
+
+    monkeypatch.setattr(bp, "ensure_peer", lambda install=True: None)
+    monkeypatch.setattr(bp, "run_jaxik", fake_run_jaxik)
+    monkeypatch.setattr(bp, "run_jaxik_latency", fake_latency)
+    # few distinct batch shapes: the re-check compiles once per shape
+    bp.main(["--sizes", "3,2", "--robots", "puma", "--repeat", "2", "--latency-calls", "2",
+             "--out", str(tmp_path)])
+    assert sizes_seen == [(3, 2), (2, 2)] and lat_seen == [(2, 20)]
+    import csv
+    with open(tmp_path / "peers.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["robot"], r["n"]) for r in rows] == [("puma", "3"), ("puma", "2")]
+    with open(tmp_path / "peers_latency.csv") as f:
+        lat = list(csv.DictReader(f))
+    assert len(lat) == 1 and lat[0]["calls"] == "2"
+    assert float(lat[0]["jaxik_median_ms"]) == pytest.approx(1.0) and lat[0]["x_median"] == ""
+    md = (tmp_path / "peers.md").read_text()
+    assert md.startswith("# jaxik vs roboticstoolbox-python ik_LM (n = 3, 2 per robot)")
+    assert "## Single-target latency" in md and "| robot | n | solver |" in md
+    out = capsys.readouterr().out
+    assert "jaxik median ms" in out and "batch sizes n = 3, 2" in out
+    # --latency-calls 0: no latency rows, no latency file
+    lat_seen.clear()
+    bp.main(["--n", "3", "--robots", "puma", "--latency-calls", "0", "--out",
+             str(tmp_path / "b")])
+    assert sizes_seen[-1] == (3, 1) and lat_seen == []
+    assert not (tmp_path / "b" / "peers_latency.csv").exists()
+    assert "Single-target latency" not in (tmp_path / "b" / "peers.md").read_text()
+
+
+def test_jaxik_latency_compiles_nothing_once_warm(bp):
+    chain = jaxik.load_robot("puma")
+    T = bp.random_targets(chain, 3, 1)
+    q, ok, secs, compiles = bp.run_jaxik_latency(chain, T, bp.random_targets(chain, 2, 2))
+    assert q.shape == (3, chain.dof) and ok.shape == (3,) and secs.shape == (3,)
+    assert compiles == 0 and np.all(secs > 0)
+    chk = bp.recheck(chain, q, T, ok, **bp.STRICT_CHECK)
+    assert chk["false"] == 0
