@@ -11,8 +11,6 @@ import jaxik
 from jaxik.memo import trace_counts
 from jaxik import multistart as ms
 from jaxik.kdtree import build_seed_index, seed_bank
-from jaxik.multistart import api as ms_api
-from jaxik.multistart import host as ms_host
 from jaxik.multistart.pick import merge_stage, pick
 from jaxik.solvers import Status
 from jaxik.solvers.result import IKResult

@@ -14,7 +14,6 @@ import pytest
 
 import jaxik
 from jaxik.memo import TRACES
-from jaxik.multistart import pool
 from jaxik.solvers import implicit
 
 TIGHT = dict(pos_tol=1e-12, rot_tol=1e-12)   # solutions far below the FD step's effect

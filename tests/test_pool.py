@@ -10,7 +10,7 @@ import pytest
 
 import jaxik
 from jaxik.memo import TRACES
-from jaxik.multistart import entry, pool
+from jaxik.multistart import pool
 from jaxik.solvers import lm
 from jaxik.solvers.residual import error_jacobian, resolve_metric
 from jaxik.solvers.result import Status

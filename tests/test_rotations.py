@@ -345,7 +345,6 @@ def test_fsum_prod_is_the_sum_of_the_products(sa, sb, axis):
     rounding errors of the exactly rounded sum (math.fsum of the float64 products; XLA may
     fuse a product into its addition, an FMA, so the last bit need not equal fsum(a * b));
     under jit and vmap alike, and a scaled row scales exactly."""
-    import math
     from jaxik.rotations import fsum, fsum_prod
     rng = np.random.default_rng(len(sa) * 10 + len(sb))
     a, b = rng.standard_normal(sa), rng.standard_normal(sb)

@@ -8,7 +8,6 @@ Table 6.3; they were measured on 500 random targets (seeds below) and the assert
 a few points under the measured values.
 """
 
-import math
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +18,6 @@ import jaxik
 from jaxik.memo import trace_counts
 from jaxik.chain import Chain
 from jaxik import solve, solve_batch
-from jaxik.multistart import api as solver_api
 from jaxik.multistart import host as host_runner
 from jaxik.solvers import inputs as solver_inputs
 from jaxik.solvers import SolverConfig, Status, parse_config
