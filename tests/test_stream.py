@@ -276,10 +276,11 @@ def test_resume_refuses_changed_arrays_configs_and_chains(data):
         solve_stream(limits, d / "t.npz", out, resume=True, q0=big, **kw)
     with pytest.raises(ValueError, match=r"other settings \(dtype differ\)"):
         solve_stream(chain, d / "t.npz", out, resume=True, q0=big, dtype=np.float32, **kw)
-    # accepted: the run goes on (and is stopped again before solving)
+    # accepted (workers and piece_size only schedule the work): the run goes on (and is
+    # stopped again before solving)
     with pytest.raises(KeyboardInterrupt):
         solve_stream(chain, d / "t.npz", out, resume=True, q0=np.asfortranarray(big),
-                     progress=_stop_at_start, **dict(kw, workers=3))
+                     progress=_stop_at_start, **dict(kw, workers=3, piece_size=7))
 
 
 def test_unreadable_manifest_is_an_error_and_restart_discards(data):

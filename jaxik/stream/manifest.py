@@ -4,12 +4,12 @@ the finished parquet file's metadata (key ``jaxik``), so that a resumed run can 
 continues the same computation.
 
 What is recorded: the targets file (absolute path, size, modification time), the rows solved
-(``n``, ``start``, ``stop``), ``chunk_size``, ``piece_size``, the targets' ``dtype``, the
+(``n``, ``start``, ``stop``), ``chunk_size``, the targets' ``dtype``, the
 chain, every solve argument passed on to :func:`jaxik.solve_batch` (``config``, ``seeds``,
 ``seed``, ``q0``, overrides, ...), the jaxik version and the manifest's own ``format``.
-The solve arguments ``workers`` and ``devices`` (:data:`UNRECORDED`) decide only how the work
-is scheduled, not a target's answer, so a run may be resumed with another worker count or
-other devices.
+The solve arguments ``workers`` and ``devices`` (:data:`UNRECORDED`) and ``piece_size`` (the
+pieces :func:`jaxik.solve_batch` splits a chunk into) decide only how the work is scheduled,
+not a target's answer, so a run may be resumed with other values of them.
 
 Each value is described by :func:`describe`, completely and identically in every process:
 arrays by a content hash, dataclasses (:class:`jaxik.Chain`, :class:`jaxik.SolverConfig`,
@@ -131,7 +131,7 @@ def describe(v):
     return {"__object__": _type_name(v), "repr": _ADDRESS.sub("", repr(v))}
 
 
-def build_manifest(*, targets_path, n, start, stop, chunk_size, piece_size, dtype, chain,
+def build_manifest(*, targets_path, n, start, stop, chunk_size, dtype, chain,
                    solve_kwargs: dict) -> dict:
     """The manifest of a run (module docstring), as it reads back from JSON."""
     st = os.stat(targets_path)
@@ -140,7 +140,7 @@ def build_manifest(*, targets_path, n, start, stop, chunk_size, piece_size, dtyp
     m = dict(format=FORMAT, jaxik=_jaxik_version(), targets=os.path.abspath(targets_path),
              targets_size=st.st_size, targets_mtime_ns=st.st_mtime_ns, n=int(n),
              start=int(start), stop=int(stop), chunk_size=int(chunk_size),
-             piece_size=describe(piece_size), dtype=np.dtype(dtype).name,
+             dtype=np.dtype(dtype).name,
              chain=describe(chain), solve=solve)
     return json.loads(json.dumps(m))
 

@@ -218,7 +218,8 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
     :func:`jaxik.distributed.process_share` in a multi-process run). ``dtype``: the targets'
     float dtype (default float64; jax computes in float32 without x64).
     ``solve_kwargs`` go to :func:`jaxik.solve_batch` (``config``, ``seeds``, ``seed``,
-    ``workers``, its own ``chunk_size`` as ``piece_size``, overrides...).
+    ``workers``, its own ``chunk_size`` as ``piece_size``, overrides...); ``workers``,
+    ``devices`` and ``piece_size`` may change on resume (they do not change an answer).
 
     Returns a summary dict (``n`` targets, ``solved``, ``chunks``, ``skipped`` chunks found
     finished, ``new`` targets solved by this call, ``seconds``, ``out``). Interrupted by
@@ -264,7 +265,7 @@ def solve_stream(chain, targets_path, out_path, *, chunk_size: int = STREAM_CHUN
             raise ValueError(f"{reader.path}: no target poses" if N == 0 else
                              f"share {share!r}: no targets to solve")
         manifest = build_manifest(targets_path=reader.path, n=N, start=start, stop=stop,
-                                  chunk_size=chunk_size, piece_size=piece, dtype=dtype,
+                                  chunk_size=chunk_size, dtype=dtype,
                                   chain=chain, solve_kwargs=solve_kwargs)
         chunks = [(k, a, min(a + chunk_size, stop))
                   for k, a in ((a // chunk_size, a) for a in range(start, stop, chunk_size))]
