@@ -1,5 +1,6 @@
-"""The default solver: the closed-form LM lane (jaxik.solvers.lm) and the restart pool
-(jaxik.multistart.pool) behind ``jaxik.solve(chain, T)`` with no config."""
+"""The default solver: the closed-form Jacobian (jaxik.solvers.lm), the active-set step and the
+restart pool (jaxik.multistart.pool, a runner of the one driver) behind
+``jaxik.solve(chain, T)`` with no config."""
 
 import math
 
@@ -60,19 +61,22 @@ def test_lm_residual_and_jacobian_match_the_generic_autodiff_ones(rng):
     Ts[2] = F
     Ts[2, :3, :3] = F[:3, :3] @ Rz
     for q, T in zip(qs, Ts):
-        e, J, merit, pe2, th2 = lm.evaluate(chain, jnp.asarray(q), jnp.asarray(T[:3, :3]),
-                                            jnp.asarray(T[:3, 3]))
-        e_ref, J_ref, _, _ = error_jacobian(metric, chain, jnp.asarray(q), jnp.asarray(T), 0)
+        e, J, Tq, J6, pe2, th2 = lm.residual_jacobian(chain, jnp.asarray(q), jnp.asarray(T))
+        e_ref, J_ref, T_ref, J6_ref = error_jacobian(metric, chain, jnp.asarray(q),
+                                                     jnp.asarray(T), 0)
         np.testing.assert_allclose(e, e_ref, atol=1e-12)
         np.testing.assert_allclose(J, J_ref, atol=1e-9)
-        np.testing.assert_allclose(merit, np.sum(np.asarray(e_ref) ** 2), rtol=1e-12,
+        np.testing.assert_allclose(Tq, T_ref, atol=1e-14)
+        np.testing.assert_allclose(J6, J6_ref, atol=1e-14)
+        np.testing.assert_allclose(pe2, np.sum(np.asarray(e_ref)[:3] ** 2), rtol=1e-12,
                                    atol=1e-30)
-        np.testing.assert_allclose(pe2 + th2, merit, rtol=1e-12, atol=1e-30)
+        np.testing.assert_allclose(th2, np.sum(np.asarray(e_ref)[3:] ** 2), rtol=1e-12,
+                                   atol=1e-30)
     # and against central finite differences of the residual
     q = jnp.asarray(qs[3])
     T = jnp.asarray(Ts[3])
-    f = lambda x: lm.evaluate(chain, x, T[:3, :3], T[:3, 3])[0]  # noqa: E731
-    J = np.asarray(lm.evaluate(chain, q, T[:3, :3], T[:3, 3])[1])
+    f = lambda x: lm.residual_jacobian(chain, x, T)[0]  # noqa: E731
+    J = np.asarray(lm.residual_jacobian(chain, q, T)[1])
     h = 1e-6
     Jfd = np.stack([(np.asarray(f(q.at[j].add(h))) - np.asarray(f(q.at[j].add(-h)))) / (2 * h)
                     for j in range(chain.dof)], axis=1)
@@ -132,25 +136,57 @@ def test_host_seed_bank_equals_the_traced_one():
                                                              qb.shape[1:]))
 
 
-def test_lm_step_is_the_damped_least_squares_step(rng):
-    J = rng.normal(size=(6, 7))
-    e = rng.normal(size=6)
-    lam = 0.3
-    ref = -J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), e)
-    np.testing.assert_allclose(lm.step(jnp.asarray(J), jnp.asarray(e), jnp.asarray(lam)), ref,
-                               rtol=1e-10, atol=1e-12)
+def test_active_set_step_holds_the_joints_pushed_out_of_range(rng):
+    """``active_set=True``: the DLS step with the joints at a limit that ``J^T e`` pushes
+    further out held (their columns removed), against the formula in numpy."""
+    from jaxik.solvers.driver import init_lane
+    from jaxik.solvers.problem import Problem
+    chain = jaxik.load_robot("pa10")
+    cfg = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
+    P = Problem(chain, cfg, jnp.float64)
+    lo, hi = np.asarray(chain.lower), np.asarray(chain.upper)
+    T = jnp.asarray(_targets(chain, 1, 5)[0])
+    s = init_lane(chain, cfg, T, jnp.asarray(chain.midrange()))
+    held_any = False
+    for trial in range(6):
+        J = rng.normal(size=(6, 7))
+        e = rng.normal(size=6)
+        q = chain.midrange().copy()
+        q[:3] = np.where(rng.random(3) < 0.5, lo[:3], hi[:3])   # three joints at a limit
+        lam = 0.3
+        st = s._replace(J=jnp.asarray(J), e=jnp.asarray(e), q=jnp.asarray(q),
+                        x=jnp.asarray(q), lam=jnp.asarray(lam))
+        dx = np.asarray(P.step(st, T)[0])
+        g = J.T @ e
+        hold = ((q <= lo) & (g > 0)) | ((q >= hi) & (g < 0))
+        Jm = np.where(hold[None, :], 0.0, J)
+        ref = -Jm.T @ np.linalg.solve(Jm @ Jm.T + lam * lam * np.eye(6), e)
+        ref[hold] = 0.0
+        np.testing.assert_allclose(dx, ref, rtol=1e-9, atol=1e-12)
+        held_any |= bool(hold.any())
+        # without the active set: the plain DLS step (eq. 3.28)
+        P0 = Problem(chain, cfg.replace(active_set=False), jnp.float64)
+        ref0 = -J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(6), e)
+        np.testing.assert_allclose(np.asarray(P0.step(st, T)[0]), ref0, rtol=1e-9, atol=1e-12)
+    assert held_any
 
 
-def test_project_picks_the_in_range_representative_then_clamps():
-    lo = jnp.asarray([-3.0, -1.0, -np.inf])
-    hi = jnp.asarray([3.0, 1.0, np.inf])
-    wrap = jnp.asarray([True, True, False])
-    x = jnp.asarray([3.3, 7.0, 12.0])      # 3.3 - 2 pi = -2.98 is in range; 7 - 2 pi = 0.717
-    out = np.asarray(lm.project(x, lo, hi, wrap))
-    np.testing.assert_allclose(out, [3.3 - 2 * np.pi, 7.0 - 2 * np.pi, 12.0], atol=1e-12)
-    x = jnp.asarray([-9.0, 2.5, -5.0])     # -9 + 2 pi = -2.72; 2.5 has no representative in
-    out = np.asarray(lm.project(x, lo, hi, wrap))   # [-1, 1] (2.5 - 2 pi = -3.78): clamped
-    np.testing.assert_allclose(out, [-9.0 + 2 * np.pi, 1.0, -5.0], atol=1e-12)
+def test_wrap_picks_the_in_range_representative_then_the_driver_clamps():
+    """The driver's start map (wrap of limited revolute joints, then the clamp): the
+    representative ``x + 2 pi k`` in range where one is, else the one nearest the range."""
+    from jaxik.solvers.driver import _start_x
+    from jaxik.solvers.problem import Problem
+    chain = jaxik.load_robot("puma")
+    lo = np.array([-3.0, -1.0, -np.inf, -1.0, -1.0, -1.0])
+    hi = np.array([3.0, 1.0, np.inf, 1.0, 1.0, 1.0])
+    chain = chain.with_limits(lo, hi)
+    P = Problem(chain, jaxik.DEFAULT_CONFIG.cast(jnp.float64), jnp.float64)
+    x = jnp.asarray([3.3, 7.0, 12.0, 0.0, 0.0, 0.0])  # 3.3 - 2 pi = -2.98; 7 - 2 pi = 0.717
+    np.testing.assert_allclose(np.asarray(_start_x(P, x))[:3],
+                               [3.3 - 2 * np.pi, 7.0 - 2 * np.pi, 12.0], atol=1e-12)
+    x = jnp.asarray([-9.0, 2.5, -5.0, 0.0, 0.0, 0.0])  # -9 + 2 pi = -2.72; 2.5 has no
+    np.testing.assert_allclose(np.asarray(_start_x(P, x))[:3],   # representative in [-1, 1]
+                               [-9.0 + 2 * np.pi, 1.0, -5.0], atol=1e-12)   # : clamped
 
 
 # ---------------------------------------------------------------------- the default solve
@@ -215,7 +251,7 @@ def test_unreachable_target_uses_every_trial_and_reports_failure(puma):
     T[1, :3, 3] = [5.0, 0.0, 0.0]          # 5 m away: out of reach
     res = jaxik.solve(puma, T, seeds="restart:6")
     assert not bool(res.success[1])
-    assert int(res.status[1]) == Status.MAX_ITERATIONS
+    assert int(res.status[1]) in (Status.MAX_ITERATIONS, Status.STALLED)
     assert int(res.n_trials[1]) == 6 and int(res.trial[1]) == -1
     q = np.asarray(res.q[1])
     assert np.all(np.isfinite(q))
@@ -229,11 +265,38 @@ def test_q0_starts_trial_zero_and_thesis_config_stays_single_start(puma):
     qt = puma.random_q((3,), 107)
     T = np.asarray(jaxik.fk(puma, qt))
     res = jaxik.solve(puma, T, q0=qt)
-    assert np.all(np.asarray(res.iterations) == 1) and np.all(np.asarray(res.trial) == 0)
+    # the start is a solution: no step taken, trial 0 wins
+    assert np.all(np.asarray(res.iterations) == 0) and np.all(np.asarray(res.trial) == 0)
     thesis = jaxik.solve(puma, T, config="THESIS")
     assert np.all(np.asarray(thesis.n_trials) == 1)
-    with pytest.raises(ValueError, match="seeds"):
-        jaxik.solve(puma, T, config="THESIS", seeds="restart:4")
+
+
+def test_restart_runs_any_config_with_the_drivers_trials(puma):
+    """One engine: the pool's lanes are the driver's, so ``restart:1`` from ``q0`` is the
+    single-start solve of the same config (a thesis key with the virtual joint map here), and
+    ``restart:K`` runs any config's trials. (A config that converges quadratically: with a
+    linearly converging one the last bits of separately compiled programs can move a
+    borderline success by an iteration.)"""
+    T = _targets(puma, 12, 141)
+    q0 = np.broadcast_to(puma.midrange(), (12, puma.dof))
+    key = "DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI40-STRICT"
+    for cfg in (key, jaxik.DEFAULT_CONFIG):
+        # the default config too: its one start under "single" is trial 0 of its restarts
+        single = jaxik.solve(puma, T, q0=q0, config=cfg, seeds="single")
+        pooled = jaxik.solve(puma, T, q0=q0, config=cfg, seeds="restart:1")
+        for name in ("success", "iterations", "status"):
+            np.testing.assert_array_equal(np.asarray(getattr(pooled, name)),
+                                          np.asarray(getattr(single, name)), err_msg=name)
+        # solved targets: the same solution (a failed one may wander for 40 iterations,
+        # where the last bits of two programs are carried anywhere)
+        won = np.asarray(single.success)
+        assert won.sum() >= 4
+        np.testing.assert_allclose(np.asarray(pooled.q)[won], np.asarray(single.q)[won],
+                                   atol=1e-9)
+    many = jaxik.solve(puma, T, q0=q0, config=key, seeds="restart:8")
+    ok = np.asarray(many.success)
+    assert ok.sum() >= np.asarray(single.success).sum() and ok.mean() >= 0.9
+    assert np.all(_recheck("puma", np.asarray(many.q)[ok], T[ok]))
 
 
 def test_restart_is_a_stage_of_a_cascade(puma):

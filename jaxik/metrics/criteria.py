@@ -35,7 +35,7 @@ from .tolerances import error_margin
 
 __all__ = ["CRITERIA", "Criterion", "axis_angles", "pose_errors", "evaluate",
            "success_criterion", "thesis_criterion", "thesis_success", "geodesic_criterion",
-           "geodesic_success"]
+           "geodesic_success", "margined_tolerances"]
 
 CRITERIA = ("thesis", "geodesic")
 
@@ -79,6 +79,18 @@ def pose_errors(T, T_target):
     return dist, rot.angle_between(T[..., :3, :3], T_target[..., :3, :3])
 
 
+def margined_tolerances(pos_tol, rot_tol, p_target, dtype):
+    """The tolerances a computed pose error is compared with: ``pos_tol`` and ``rot_tol``
+    less the rounding bound of ``dtype`` (:func:`jaxik.metrics.tolerances.error_margin`; the
+    position margin grows with the target's distance ``p_target (..., 3)`` from the base
+    beyond 1 m). The one place the margin is applied: :func:`evaluate` and the solvers'
+    in-loop test (:class:`jaxik.solvers.problem.Problem`) both use it."""
+    m_p, m_r = error_margin(dtype)
+    p = jnp.asarray(p_target, dtype)
+    scale = jnp.maximum(1.0, _safe_norm(jnp.where(jnp.isfinite(p), p, 0.0)))
+    return pos_tol - m_p * scale, rot_tol - m_r
+
+
 def evaluate(kind: str, T, T_target, pos_tol, rot_tol, mask: PoseMask | None = None):
     """The criterion ``kind`` (:data:`CRITERIA`) on poses ``(..., 4, 4)`` (``(..., n, 4, 4)``
     with an ``(n, 3)`` mask), tolerances in metres and radians (scalars or ``(...,)`` arrays),
@@ -105,12 +117,7 @@ def evaluate(kind: str, T, T_target, pos_tol, rot_tol, mask: PoseMask | None = N
     diff = T[..., :3, 3] - T_target[..., :3, 3]
     ang = axis_angles(T[..., :3, :3], T_target[..., :3, :3])
     zero = jnp.zeros((), dtype)
-    # compare with the tolerance minus the rounding bound of the dtype (jaxik.metrics.tolerances)
-    m_p, m_r = error_margin(dtype)
-    scale = jnp.maximum(1.0, _safe_norm(jnp.where(jnp.isfinite(T_target[..., :3, 3]),
-                                                  T_target[..., :3, 3], zero)))
-    tol_p = tol_p - m_p * scale
-    tol_r = tol_r - m_r
+    tol_p, tol_r = margined_tolerances(tol_p, tol_r, T_target[..., :3, 3], dtype)
     if kind == "thesis":
         pos_err = jnp.where(cm, jnp.abs(diff), zero)
         rot_err = jnp.where(am, ang, zero)

@@ -22,6 +22,7 @@ A metric that declares nothing, and ``metric=None``, mean the full pose; a
 from __future__ import annotations
 
 from .criteria import (CRITERIA, Criterion, axis_angles, evaluate, geodesic_criterion,
+                       margined_tolerances,
                        geodesic_success, pose_errors, success_criterion, thesis_criterion,
                        thesis_success)
 from .masks import PoseMask, constraint_mask, full_mask
@@ -33,4 +34,4 @@ __all__ = ["Criterion", "PoseMask", "CRITERIA", "constraint_mask", "full_mask", 
            "pose_errors", "axis_angles", "success_criterion", "thesis_criterion",
            "thesis_success", "geodesic_criterion", "geodesic_success", "recheck",
            "check_tolerances", "tolerance_floor", "error_margin", "DISCREPANCY",
-           "FLOOR_FACTOR"]
+           "FLOOR_FACTOR", "margined_tolerances"]

@@ -87,14 +87,10 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
         raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
                          "q0=None")
     T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides)
-    if seeds is None and lm.unsupported(cfg) is None:
+    if seeds is None and lm.differs_from_default(cfg) is None:
         plan = parse_plan(DEFAULT_SEEDS)
     given = q0 is not None
     if plan.uses_restart:
-        why = lm.unsupported(cfg)
-        if why is not None:
-            raise ValueError(f"seeds={str(plan)!r}: the restart strategy runs jaxik's default "
-                             f"solver only (jaxik.DEFAULT_CONFIG); this config differs: {why}")
         if bank is not None and not plan.uses_kdtree:
             raise ValueError("bank is only used by the kdtree strategy; the restart strategy "
                              "draws its own seed bank")

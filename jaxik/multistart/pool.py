@@ -9,15 +9,16 @@ trials from near but different configurations (other solution branches are often
 Later trials start from random in-limit configurations drawn from a hash of (``seed``, the
 target's pose, the trial number), so a trial's path depends on its target alone
 (:mod:`jaxik.multistart.hash_rng`). With ``q0`` given, trial 0 starts there and every later
-trial at random. A trial ends on success, after ``max_iters`` iterations, or when it stalls
-(:mod:`jaxik.multistart.pool_lanes`: ``SLOW_LIMIT`` iterations in a row that do not cut the
-squared residual by ``SLOW_RATIO``, or the adaptive damping factor reaching ``damping_max``).
+trial at random. A trial ends on success, after ``max_iters`` iterations, or when the config's stall exit
+ends it (:class:`jaxik.solvers.SolverConfig`: ``stall_limit`` iterations in a row that do not
+cut the merit by ``stall_ratio``, or the adaptive damping factor reaching ``damping_max``).
 
-This is a second loop beside :mod:`jaxik.solvers.driver`, written for the one configuration
-:mod:`jaxik.solvers.lm` computes: its lane state is what that configuration needs and no more
-(every other solver runs in the driver). At most :data:`MAX_LANES` lanes (measured: fewer
-lanes leave a shorter tail of idle lanes at the end; :func:`jaxik.solve_batch` uses the other
-cores by running pieces on threads).
+The pool is a runner of the one driver: every lane is a
+:class:`jaxik.solvers.driver.LaneState` and advances by :func:`jaxik.solvers.driver.step_lane`,
+so a trial here is exactly the driver's run of the same config from the same start (any
+config; the default one ends stalled trials early through its stall exit). At most
+:data:`MAX_LANES` lanes (measured: fewer lanes leave a shorter tail of idle lanes at the end;
+:func:`jaxik.solve_batch` uses the other cores by running pieces on threads).
 
 Scheduling. ``lanes`` lanes iterate at once. A lane whose trial ends takes the next item of
 a work list: first every target's trial 0, then, round by round, the next trial of every
@@ -30,7 +31,7 @@ target, ``seed`` and ``t`` say, and runs the same iterations wherever it runs), 
 is the lowest-numbered successful trial: a successful trial stops the target's higher trials,
 but the target waits for its lower trials still running (one of them may win instead). A
 target no trial solves returns the best configuration its ``K`` trials visited (lowest
-residual, ties by the lower trial). ``iterations`` and ``n_trials`` count the trials up to the
+residual, ties by the lower trial) and that trial's status. ``iterations`` and ``n_trials`` count the trials up to the
 winner (all ``K`` without one), what running the trials one after the other would spend. So
 success, status, trial, iterations, n_trials and ``q`` do not depend on the other targets of
 the call, the batch order, the lane count or how :func:`jaxik.solve_batch` splits the batch
@@ -43,20 +44,16 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..chain import Chain
 from ..compile_options import jit
-from ..kinematics import ee_pose_lane
 from ..memo import count_trace
-from ..metrics import success as _success
-from ..solvers import lm
 from ..solvers.config import SolverConfig
-from ..solvers.linalg import dsum
+from ..solvers.driver import init_lane, lane_result, run_lane
 from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
-from .pool_bank import BANK_SIZE, bank_starts, limits, make_bank
-from .pool_lanes import ROUND_ITERS, empty_lanes, lm_iteration, run_round
+from .pool_bank import BANK_SIZE, bank_starts, make_bank, start_range
+from .pool_lanes import ROUND_ITERS, empty_lanes, run_round
 
 __all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
 
@@ -81,50 +78,50 @@ def lanes_for(n: int) -> int:
 def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=None, bank=None,
                *, lanes: int, bank_size: int = BANK_SIZE, stats: bool = False):
     """Solve targets ``T`` (N, 4, 4) (``valid`` (N,) marks the real ones) with the restart
-    pool; see the module docstring. ``q0`` (N, dof): the starts of trial 0 (None: the
-    seed-bank starts); ``bank``: :func:`make_bank` of this chain, seed and
-    dtype (None: built here; ``bank_size=0``: random first starts). ``cfg`` must be a
-    configuration :mod:`jaxik.solvers.lm` computes. Returns an :class:`IKResult`; with ``stats=True`` also a dict with the number
-    of loop iterations (``steps``) and of lane-iterations spent on targets (``lane_iters``)."""
+    pool; see the module docstring. ``cfg``: any (dtype-cast) solver config. ``q0`` (N, dof):
+    the starts of trial 0 (None: the seed-bank starts); ``bank``: :func:`make_bank` of this
+    chain, seed and dtype (None: built here; ``bank_size=0``: random first starts). Returns an
+    :class:`IKResult`; with ``stats=True`` also a dict with the number of loop iterations
+    (``steps``) and of lane evaluations spent on targets (``lane_iters``)."""
     count_trace("multistart.pool")
-    why = lm.unsupported(cfg)
-    if why is not None:  # pragma: no cover - checked by the callers with a clear message
-        raise ValueError(f"config: the restart strategy needs {why}")
     dtype = T.dtype
     N = T.shape[0]
     n = chain.dof
     P = lanes
-    ee = cfg.ee
-    lo, hi, slo, shi, wrap_mask, _ = limits(chain, dtype)
+    slo, shi = start_range(chain, dtype)
     valid = valid & jnp.all(jnp.isfinite(T.reshape(N, -1)), axis=1)
     Ts = jnp.where(valid[:, None, None], T, jnp.eye(4, dtype=dtype))
     hashes = jax.vmap(target_hash, in_axes=(0, None))(Ts, seed)
     near = None
     if q0 is not None:
-        first = lm.project(jnp.where(jnp.isfinite(q0), q0, 0.0).astype(dtype), lo, hi,
-                           wrap_mask)
+        first = q0.astype(dtype)
     elif bank_size:
         if bank is None:
-            bank = make_bank(chain, seed, dtype, ee, bank_size)
+            bank = make_bank(chain, seed, dtype, cfg.ee, bank_size)
         near = bank_starts(bank, Ts, min(BANK_TRIALS, bank[0].shape[0]), valid)
-        near = lm.project(near if near.ndim == 3 else near[:, None], lo, hi, wrap_mask)
+        near = near if near.ndim == 3 else near[:, None]
         first = near[:, 0]
     else:
-        first = lm.project(jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo,
-                                                           shi))(hashes), lo, hi, wrap_mask)
+        first = jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo,
+                                                shi))(hashes)
     starts = jax.vmap(random_start, in_axes=(0, 0, None, None))
 
     def trial_starts(g, trial):
-        """Start configurations of trials ``trial`` of targets ``g`` (both (L,))."""
-        q = lm.project(starts(hashes[g], trial, slo, shi), lo, hi, wrap_mask)
+        """Start configurations of trials ``trial`` of targets ``g`` (both (L,)): the driver
+        clamps and wraps them (:func:`jaxik.solvers.driver.init_lane`)."""
+        q = starts(hashes[g], trial, slo, shi)
         if near is not None:
             M = near.shape[1]
             q = jnp.where((trial < M)[:, None], near[g, jnp.clip(trial, 0, M - 1)], q)
         return jnp.where((trial == 0)[:, None], first[g], q)
     K = int(max_trials)
-    lam0 = jnp.asarray(cfg.damping_factor, dtype)
     big = jnp.iinfo(jnp.int32).max
     i32 = jnp.int32
+    # a target no trial solves is reported at its best failed trial: NaN for invalid rows
+    T_out = jnp.where(valid[:, None, None], Ts, jnp.nan)
+
+    if P == 1 and N == 1:
+        return _one_target(chain, cfg, Ts[0], T_out[0], valid[0], trial_starts, K, stats)
 
     # the work list of a round: unsolved targets not running first, then running ones
     def rebuild(solved, running):
@@ -142,7 +139,9 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     closed0 = ~valid
     order0, R0 = rebuild(closed0, jnp.zeros((N,), bool))
     s0 = dict(
-        empty_lanes(P, n, dtype, lam0),
+        lanes=empty_lanes(chain, cfg, P, dtype), Tl=jnp.broadcast_to(jnp.eye(4, dtype=dtype),
+                                                                     (P, 4, 4)),
+        fresh=jnp.zeros((P,), bool), qs=jnp.zeros((P, n), dtype),
         tid=jnp.full((P,), -1, i32), trial=jnp.zeros((P,), i32),
         order=order0, R=R0, items=R0, head=jnp.zeros((), i32), base=jnp.zeros((), i32),
         copies=jnp.ones((), i32),
@@ -150,6 +149,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         win=jnp.full((N + 1,), big, i32),
         out_q=jnp.concatenate([first, jnp.zeros((1, n), dtype)]),
         out_m=jnp.full((N + 1,), jnp.inf, dtype), out_bt=jnp.full((N + 1,), big, i32),
+        out_st=jnp.full((N + 1,), Status.MAX_ITERATIONS, i32),
         trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32))
 
     def more_work(s):
@@ -159,30 +159,25 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     def cond(s):
         return jnp.any(s["tid"] >= 0) | more_work(s)
 
-    iterate = lm_iteration(chain, cfg, dtype, lo, hi, wrap_mask)
-
-    if P == 1 and N == 1:
-        return _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain,
-                           cfg, stats)
-
     def body(s):
-        it0 = s["it"]
-        s = dict(s, **run_round(iterate, s))
+        L0 = s["lanes"]
+        L = run_round(chain, cfg, L0, s["Tl"], s["fresh"], s["qs"])
         tid, trial = s["tid"], s["trial"]
-        work = s["work"] + jnp.sum(jnp.where(tid >= 0, s["it"] - it0, 0), dtype=i32)
+        # lane evaluations this round (a new trial's first one is its start's)
+        spent = jnp.where(s["fresh"], L.it + 1, L.it - L0.it)
+        work = s["work"] + jnp.sum(jnp.where(tid >= 0, spent, 0), dtype=i32)
         g = jnp.where(tid >= 0, tid, N)
         active = (tid >= 0) & (trial < s["win"][g])
-        success = active & s["succ"]
-        ended = active & s["ended"]
-        q, bq, bm = s["q"], s["bq"], s["bm"]
+        fin = active & L.done
+        success = fin & L.ok
+        ended = fin & ~L.ok
         # every trial that finished records its iteration count under its own number
-        fin = success | ended
         trial_it = s["trial_it"].at[jnp.where(fin, g, N), jnp.clip(trial, 0, K - 1)].set(
-            s["it"])
+            L.it)
         # successes: the lowest successful trial of a target wins, whenever it finishes
         win = s["win"].at[jnp.where(success, g, N)].min(jnp.where(success, trial, big))
         winner = success & (win[g] == trial)
-        out_q = s["out_q"].at[jnp.where(winner, g, N)].set(q)
+        out_q = s["out_q"].at[jnp.where(winner, g, N)].set(L.q)
         won = win < big
         closed = s["closed"] | won
         closed = closed.at[N].set(True)
@@ -190,12 +185,14 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         # by the lower trial number
         lose = ended & ~won[g]
         ge = jnp.where(lose, g, N)
-        out_m = s["out_m"].at[ge].min(jnp.where(lose, bm, jnp.inf))
-        cand = lose & (bm == out_m[g])
+        out_m = s["out_m"].at[ge].min(jnp.where(lose, L.best_merit, jnp.inf))
+        cand = lose & (L.best_merit == out_m[g])
         out_bt = jnp.where(out_m < s["out_m"], big, s["out_bt"])
         out_bt = out_bt.at[jnp.where(cand, g, N)].min(jnp.where(cand, trial, big))
         keep = cand & (out_bt[g] == trial)
-        out_q = out_q.at[jnp.where(keep, g, N)].set(bq)
+        gk = jnp.where(keep, g, N)
+        out_q = out_q.at[gk].set(L.best_q)
+        out_st = s["out_st"].at[gk].set(L.status)
         # lanes free: idle, finished, or running a trial above its target's winner (which
         # can no longer win); trials below a winner run on, one of them may win instead
         free = ~active | fin | (trial >= win[g])
@@ -224,24 +221,17 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         tid = jnp.where(free, jnp.where(take, new, -1), tid)
         trial = jnp.where(take, base + pos // Rs, trial).astype(i32)
         gt = jnp.where(tid >= 0, tid, 0)
-        q_new = trial_starts(gt, trial)
-        t2 = take[:, None]
-        # a new trial starts from a clean lane (the damping and the stall count restart on
-        # its first iteration): nothing of the previous trial is carried
-        return dict(s, tid=tid, trial=trial, it=jnp.where(take, 0, s["it"]),
-                    qc=jnp.where(t2, q_new, s["qc"]), q=jnp.where(t2, q_new, q),
-                    e=jnp.where(t2, 0.0, s["e"]), J=jnp.where(take[:, None, None], 0.0, s["J"]),
-                    m=jnp.where(take, jnp.inf, s["m"]),
-                    Rt=jnp.where(take[:, None, None], Ts[gt, :3, :3], s["Rt"]),
-                    pt=jnp.where(t2, Ts[gt, :3, 3], s["pt"]), bq=jnp.where(t2, q_new, bq),
-                    bm=jnp.where(take, jnp.inf, bm), live=take | (s["live"] & ~free),
-                    succ=s["succ"] & ~free, ended=s["ended"] & ~free,
+        # a new trial starts from a clean lane on the next round's first iteration; a freed
+        # lane without work (or with a trial that can no longer win) stops
+        return dict(s, lanes=L._replace(done=L.done | (free & ~take)),
+                    Tl=jnp.where(take[:, None, None], Ts[gt], s["Tl"]), fresh=take,
+                    qs=jnp.where(take[:, None], trial_starts(gt, trial), s["qs"]),
+                    tid=tid, trial=trial,
                     order=order, R=R, items=items, head=head, base=base, copies=copies,
                     closed=closed, win=win, out_q=out_q, out_m=out_m, out_bt=out_bt,
-                    trial_it=trial_it, steps=s["steps"] + 1, work=work)
+                    out_st=out_st, trial_it=trial_it, steps=s["steps"] + 1, work=work)
 
     s = jax.lax.while_loop(cond, body, s0)
-    q = s["out_q"][:N]
     win = s["win"][:N]
     won = win < big
     # the answer's bookkeeping counts the trials up to the winner (all K without one): what
@@ -250,81 +240,58 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     ks = jnp.arange(K, dtype=i32)
     iters = jnp.sum(jnp.where(ks[None, :] < counted[:, None], s["trial_it"][:N], 0), axis=1,
                     dtype=i32)
-    res = _finalize(chain, cfg, Ts, valid, q, iters, jnp.where(won, win, -1),
-                    jnp.where(valid, counted, 0), lo, hi)
+    status = jnp.where(won, Status.SUCCESS, s["out_st"][:N])
+    res = _results(chain, cfg, T_out, s["out_q"][:N], status, iters, jnp.where(won, win, -1),
+                   jnp.where(valid, counted, 0))
     if stats:
         return res, dict(steps=s["steps"], lane_iters=s["work"])
     return res
 
 
-def _one_target(s0, iterate, valid, first, trial_starts, Ts, K, lo, hi, chain, cfg, stats):
+def _results(chain, cfg, T, q, status, iters, trial, n_trials) -> IKResult:
+    """The driver's result of every target (:func:`jaxik.solvers.driver.lane_result`: true
+    pose errors and the one success criterion at the returned configurations), with the
+    winning trial and the number of trials counted."""
+    r = jax.vmap(lambda t, x, st, it: lane_result(chain, cfg, t, x, st, it))(T, q, status,
+                                                                            iters)
+    i32 = jnp.int32
+    return r._replace(trial=jnp.where(r.success, trial, -1).astype(i32),
+                      n_trials=n_trials.astype(i32))
+
+
+def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
     """The pool for one target on one lane, without the work list: its trials one after the
-    other (the same iterations, starts and trial order as :func:`pool_solve` with one lane,
-    and none of its bookkeeping, which for a single pose costs more than the iterations)."""
+    other, each the driver's own loop (the same starts, iterations and trial order as
+    :func:`pool_solve` with one lane, and none of its bookkeeping, which for a single pose
+    costs more than the iterations)."""
     i32 = jnp.int32
-    c0 = dict(s0, tid=jnp.zeros((1,), i32), qc=first, bq=first, live=valid,
-              Rt=Ts[:, :3, :3], pt=Ts[:, :3, 3])
-    extra = dict(done=~valid[0], best_q=first[0], best_m=jnp.full((), jnp.inf, first.dtype),
-                 tot=jnp.zeros((), i32), n=jnp.where(valid[0], 1, 0).astype(i32),
-                 win=jnp.full((), -1, i32), steps=jnp.zeros((), i32))
+    n = chain.dof
+    zero = jnp.zeros((), i32)
 
-    def cond(st):
-        return ~st[1]["done"]
+    def cond(c):
+        return ~c["done"]
 
-    def body(st):
-        c, x = st
-        it0 = c["it"][0]
-        c = dict(c, **run_round(iterate, c))
-        spent = c["it"][0] - it0
-        ok, ended = c["succ"][0], c["ended"][0]
-        better = ended & (c["bm"][0] < x["best_m"])
-        best_q = jnp.where(ok, c["q"][0], jnp.where(better, c["bq"][0], x["best_q"]))
-        best_m = jnp.where(better, c["bm"][0], x["best_m"])
-        trial = c["trial"][0]
-        again = ended & (trial + 1 < K)
-        nt = trial + 1
-        qn = trial_starts(jnp.zeros((1,), i32), nt[None])[0]
-        c = dict(c, trial=jnp.where(again, nt, c["trial"]).astype(i32),
-                 it=jnp.where(again, 0, c["it"]), qc=jnp.where(again, qn[None], c["qc"]),
-                 q=jnp.where(again, qn[None], c["q"]), e=jnp.where(again, 0.0, c["e"]),
-                 J=jnp.where(again, 0.0, c["J"]), m=jnp.where(again, jnp.inf, c["m"]),
-                 bq=jnp.where(again, qn[None], c["bq"]),
-                 bm=jnp.where(again, jnp.inf, c["bm"]), live=c["live"] | again,
-                 ended=c["ended"] & ~again)
-        x = dict(done=ok | (ended & ~again), best_q=best_q, best_m=best_m,
-                 tot=x["tot"] + spent, n=x["n"] + again.astype(i32),
-                 win=jnp.where(ok, trial, x["win"]), steps=x["steps"] + 1)
-        return c, x
+    def body(c):
+        t = c["t"]
+        q0 = trial_starts(jnp.zeros((1,), i32), t[None])[0]
+        L = run_lane(chain, cfg, Tt, init_lane(chain, cfg, Tt, q0))
+        ok = L.ok
+        better = ~ok & (L.best_merit < c["best_m"])
+        return dict(t=t + 1, done=ok | (t + 1 >= K),
+                    q=jnp.where(ok, L.q, jnp.where(better, L.best_q, c["q"])),
+                    best_m=jnp.where(better, L.best_merit, c["best_m"]),
+                    st=jnp.where(ok, Status.SUCCESS, jnp.where(better, L.status, c["st"])),
+                    tot=c["tot"] + L.it, n=c["n"] + 1, win=jnp.where(ok, t, c["win"]),
+                    work=c["work"] + L.it + 1)
 
-    c, x = jax.lax.while_loop(cond, body, (c0, extra))
-    res = _finalize(chain, cfg, Ts, valid, x["best_q"][None], x["tot"][None], x["win"][None],
-                    x["n"][None], lo, hi)
+    c0 = dict(t=zero, done=~valid, q=trial_starts(jnp.zeros((1,), i32), zero[None])[0],
+              best_m=jnp.full((), jnp.inf, Tt.dtype),
+              st=jnp.asarray(Status.MAX_ITERATIONS, i32), tot=zero, n=zero,
+              win=jnp.full((), -1, i32), work=zero)
+    c = jax.lax.while_loop(cond, body, c0)
+    del n
+    res = _results(chain, cfg, T_out[None], c["q"][None], c["st"][None], c["tot"][None],
+                   c["win"][None], c["n"][None])
     if stats:
-        return res, dict(steps=x["steps"], lane_iters=x["tot"])
+        return res, dict(steps=c["t"], lane_iters=c["work"])
     return res
-
-
-def _finalize(chain, cfg, T, valid, q, iters, trial, n_trials, lo, hi):
-    """True pose errors and the one success criterion (:mod:`jaxik.metrics.success`) at the
-    returned configurations; unlimited revolute joints reported in (-pi, pi]."""
-    kinds = chain.active_kinds
-    free = jnp.asarray(np.array([k == "revolute" for k in kinds], bool) &
-                       ~np.asarray(chain.limited, bool))
-    q = jnp.where(free, np.pi - jnp.mod(np.pi - q, 2.0 * np.pi), q)
-    Ta = jax.vmap(lambda x: ee_pose_lane(chain, x, cfg.ee))(q)
-    pos, rot = _success.pose_errors(Ta, T)
-    reached = _success.evaluate(cfg.criterion, Ta, T, cfg.pos_tol, cfg.rot_tol).success & valid
-    inr = jnp.all((q >= lo) & (q <= hi), axis=1)
-    success = reached & inr
-    e_p = Ta[:, :3, 3] - T[:, :3, 3]
-    zero = jnp.zeros((), T.dtype)
-    status = jnp.where(success, Status.SUCCESS,
-                       jnp.where(reached & ~inr, Status.OUT_OF_RANGE, Status.MAX_ITERATIONS))
-    status = jnp.where(valid, status, Status.INVALID_TARGET).astype(jnp.int32)
-    i32 = jnp.int32
-    return IKResult(q=q, success=success, reached=reached, in_range=inr, iterations=iters,
-                    pos_err=jnp.where(valid, pos, zero), rot_err=jnp.where(valid, rot, zero),
-                    residual_norm=jnp.where(valid, jnp.sqrt(dsum(e_p * e_p) + rot * rot), zero),
-                    status=status, trial=jnp.where(success, trial, -1).astype(i32),
-                    n_trials=n_trials.astype(i32),
-                    stage=jnp.where(success, 0, -1).astype(i32))

@@ -16,10 +16,11 @@ import numpy as np
 from ..chain import PRISMATIC, REVOLUTE, Chain
 from ..kinematics import ee_pose_lane
 from ..memo import ObjectMemo
+from ..solvers.problem import inward_limits
 from .hash_rng import mix, mix_np, random_start
 
 __all__ = ["BANK_SIZE", "ROT_WEIGHT", "make_bank", "host_bank", "cached_bank", "bank_starts",
-           "limits"]
+           "start_range"]
 
 #: configurations in the seed bank of trial 0
 BANK_SIZE = 1024
@@ -35,7 +36,7 @@ def _features(T):
 def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
     """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
     ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
-    _, _, slo, shi, _, _ = limits(chain, dtype)
+    slo, shi = start_range(chain, dtype)
     hb = mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
     idx = jnp.arange(bank_size, dtype=jnp.int32)
     qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
@@ -166,20 +167,9 @@ def bank_starts(bank, T, k: int = 1, valid=None):
 
 
 # ---------------------------------------------------------------------- limits
-def _inward(lower, upper, dtype):
-    """The limits in ``dtype``, rounded inwards when that dtype is narrower than theirs (so a
-    float32 configuration within its float32 limits is also within the exact ones)."""
-    lower, upper = jnp.asarray(lower), jnp.asarray(upper)
-    lo, hi = lower.astype(dtype), upper.astype(dtype)
-    if jnp.dtype(lower.dtype).itemsize > jnp.dtype(dtype).itemsize:
-        lo = jnp.where(lo.astype(lower.dtype) < lower, jnp.nextafter(lo, jnp.inf), lo)
-        hi = jnp.where(hi.astype(upper.dtype) > upper, jnp.nextafter(hi, -jnp.inf), hi)
-    return lo, hi
-
-
 def _np_start_range(chain: Chain, dt):
     """The range of random starts of :func:`limits` in numpy (``dt``), limits rounded
-    inwards as :func:`_inward` does."""
+    inwards as :func:`jaxik.solvers.problem.inward_limits` does."""
     limited = np.asarray(chain.limited, bool)
     lower, upper = np.asarray(chain.lower), np.asarray(chain.upper)
     lo, hi = lower.astype(dt), upper.astype(dt)
@@ -191,16 +181,10 @@ def _np_start_range(chain: Chain, dt):
     return slo, shi
 
 
-def limits(chain: Chain, dtype):
-    """``(lo, hi, start_lo, start_hi, wrap_mask, limited)``: the enforced bounds (infinite for
-    unlimited joints), the range of random starts (+-pi for unlimited ones), the limited
-    revolute joints and the limited joints."""
+def start_range(chain: Chain, dtype):
+    """``(lo, hi)``: the range of random starts, the limits (rounded inwards in a narrower
+    dtype, :func:`jaxik.solvers.problem.inward_limits`) and +-pi for unlimited joints."""
     limited = np.asarray(chain.limited, bool)
-    rev = np.array([k == "revolute" for k in chain.active_kinds], bool) & limited
-    lower, upper = _inward(chain.lower, chain.upper, dtype)
-    lo = jnp.where(limited, lower, -jnp.inf)
-    hi = jnp.where(limited, upper, jnp.inf)
-    # nominal range of the random starts: the limits, +-pi for unlimited joints
-    slo = jnp.where(limited & jnp.isfinite(lower), lower, -np.pi)
-    shi = jnp.where(limited & jnp.isfinite(upper), upper, np.pi)
-    return lo, hi, slo, shi, jnp.asarray(rev), jnp.asarray(limited)
+    lower, upper = inward_limits(chain.lower, chain.upper, dtype)
+    return (jnp.where(limited & jnp.isfinite(lower), lower, -np.pi),
+            jnp.where(limited & jnp.isfinite(upper), upper, np.pi))

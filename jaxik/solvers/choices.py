@@ -12,6 +12,8 @@ __all__ = [
     "WEIGHTINGS",
     "STEP_RULES",
     "CRITERIA",
+    "JACOBIANS",
+    "CLOSED_FORM_METRIC",
     "JACOBIAN_METHODS",
     "OPTIMIZATION_METHODS",
     "USES_DAMPING",
@@ -52,6 +54,12 @@ WEIGHTINGS = ("none", "gwpi")
 STEP_RULES = ("constant", "optimal")
 #: success criterion: per coordinate / per axis (thesis 6.1.10) or distance / rotation angle
 CRITERIA = ("thesis", "geodesic")
+#: how the error Jacobian is computed: forward-mode autodiff of the metric along the pose
+#: derivatives (any metric), or the closed form of :mod:`jaxik.solvers.lm` for the
+#: rotation-vector pose residual :data:`CLOSED_FORM_METRIC` (the same Jacobian, cheaper)
+JACOBIANS = ("autodiff", "closed_form")
+#: the metric key the closed-form Jacobian is written for (``ReOrVe(IDTY)`` with position)
+CLOSED_FORM_METRIC = "DiCaCo+ReOrVe(IDTY)"
 
 _METHOD_DEFAULT_DAMPING = {"dls": "adaptive", "newton": "adaptive"}
 

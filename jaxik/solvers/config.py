@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import jax
+import numpy as np
 
 from .. import metrics as _metrics
 from . import tokens as _tokens
-from .choices import (CRITERIA, CRITERION_ALIASES, DAMPING_ALIASES, DAMPINGS,
-                      JACOBIAN_METHODS, JOINT_LIMIT_ALIASES, JOINT_LIMITS, METHOD_ALIASES,
+from .choices import (CLOSED_FORM_METRIC, CRITERIA, CRITERION_ALIASES, DAMPING_ALIASES, DAMPINGS,
+                      JACOBIAN_METHODS, JACOBIANS, JOINT_LIMIT_ALIASES, JOINT_LIMITS, METHOD_ALIASES,
                       METHODS, OPTIMIZATION_METHODS, PROJECTOR_ALIASES, PROJECTORS, STEP_RULES,
                       USES_DAMPING, WEIGHTING_ALIASES, WEIGHTINGS, default_damping,
                       default_in_range, default_reject_divergent, normalize_choice)
@@ -133,6 +134,17 @@ class SolverConfig:
         look it up on the chain).
     lbfgs_memory: memory size of ``optax.lbfgs``.
     reject_divergent: reject steps that increase the residual (see :attr:`accepts_steps`).
+    jacobian: how the error Jacobian is computed, :data:`JACOBIANS`: ``"autodiff"`` (any
+        metric) or ``"closed_form"`` (the rotation-vector pose residual
+        ``DiCaCo+ReOrVe(IDTY)`` only, :mod:`jaxik.solvers.lm`: the same Jacobian in one pass of
+        the geometric Jacobian and a 3x3 product).
+    active_set: with ``joint_limits="clamp"`` (JPI/DLS), hold the joints that sit at a limit
+        and that the residual's gradient pushes further out (their Jacobian columns removed
+        from the step), so the free joints take the whole correction.
+    stall_exit: end a trial early when it stalls: ``stall_limit`` iterations in a row that
+        do not cut the merit by the factor ``stall_ratio``, or (adaptive damping) the damping
+        factor reaching ``damping_max``; the lane's status is then ``Status.STALLED``. The
+        restart strategy's next trial starts sooner.
 
     Metric (a pytree child)
     -----------------------
@@ -152,7 +164,8 @@ class SolverConfig:
     stiffness (K of the Jacobian transpose, scalar or one weight per residual row), max_step
     (largest joint change per iteration, inf = none), gpm_gain (gain of the implicit mid-range
     objective of ``joint_limits="gpm"``), learning_rate (Adam), sdls_gamma_max (SDLS clamp),
-    objectives (tuple of :mod:`jaxik.solvers.redundancy` objectives), weight_cost (GWPI cost).
+    objectives (tuple of :mod:`jaxik.solvers.redundancy` objectives), weight_cost (GWPI cost),
+    stall_ratio (in (0, 1]) and stall_limit (a whole number >= 1) of the stall exit.
     Concrete values out of range raise ``ValueError`` naming the field
     (:func:`jaxik.solvers.validation.check_hyperparameters`); traced values are not checked.
     """
@@ -172,6 +185,8 @@ class SolverConfig:
     gpm_gain: Any = 1.0
     learning_rate: Any = 0.05
     sdls_gamma_max: Any = math.pi / 4
+    stall_ratio: Any = 0.8
+    stall_limit: Any = 3
     objectives: tuple = ()
     weight_cost: Any = None
     metric: Any = _DEFAULT_METRIC
@@ -187,6 +202,9 @@ class SolverConfig:
     ee: int = _static(0)
     lbfgs_memory: int = _static(10)
     reject_divergent: Any = _static(None)
+    jacobian: str = _static("autodiff")
+    active_set: bool = _static(False)
+    stall_exit: bool = _static(False)
 
     def __post_init__(self):
         # this also runs when jax rebuilds the pytree with tracers or placeholders as
@@ -206,6 +224,13 @@ class SolverConfig:
         s(self, "weighting", normalize_choice(self.weighting, WEIGHTING_ALIASES, WEIGHTINGS,
                                               "weighting"))
         s(self, "step_rule", normalize_choice(self.step_rule, {}, STEP_RULES, "step_rule"))
+        s(self, "jacobian", normalize_choice(self.jacobian, {"closed": "closed_form"},
+                                             JACOBIANS, "jacobian"))
+        for name in ("active_set", "stall_exit"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"config: {name} must be True or False, got {v!r}")
+            s(self, name, bool(v))
         s(self, "criterion", normalize_choice(self.criterion, CRITERION_ALIASES, CRITERIA,
                                               "criterion"))
         rir = self.require_in_range
@@ -320,6 +345,16 @@ class SolverConfig:
         if self.weighting == "gwpi" and self.method not in ("jpi", "dls"):
             raise ValueError("config: the gradient-weighted pseudo-inverse (3.3.2) applies to "
                              "JPI and DLS only")
+        if self.jacobian == "closed_form" and \
+                getattr(self.metric, "key", None) != CLOSED_FORM_METRIC:
+            raise ValueError(f"config: jacobian='closed_form' is written for the metric "
+                             f"{CLOSED_FORM_METRIC!r} only, got {self.metric!r}; use "
+                             f"jacobian='autodiff'")
+        if self.active_set and (self.joint_limits != "clamp" or
+                                self.method not in ("jpi", "dls")):
+            raise ValueError(f"config: active_set=True holds joints at their limits in the "
+                             f"JPI/DLS step with joint_limits='clamp', got method="
+                             f"{self.method!r}, joint_limits={self.joint_limits!r}")
         if self.ee < 0 or self.ee >= chain.n_ee:
             raise ValueError(f"config: end-effector index {self.ee} out of range for chain "
                              f"{chain.name!r} with {chain.n_ee} end-effector(s)")

@@ -1,13 +1,18 @@
-"""The one iteration driver: every update rule runs inside the same ``lax.while_loop``.
+"""The one iteration driver: every solver config runs through the same lane functions.
 
 A lane (one target) carries a :class:`LaneState`; :func:`init_lane` evaluates the start,
-:func:`run_lane` iterates until the success criterion holds, the maximum number of iterations
-(MNI, thesis 6.1.9) is used up, or a numerical failure occurs, and :func:`finalize_lane`
-turns the state into an :class:`IKResult`. A lane that has finished is frozen (its state is
-selected unchanged), so under ``vmap`` the result of a target does not depend on the other
-targets of the batch. ``run_lane`` can also stop after a given number of further iterations
-and be resumed later from the returned state (the multi-start runners of
-:mod:`jaxik.multistart` advance lanes in rounds); the result is the same as one uninterrupted run.
+:func:`step_lane` makes one iteration (the configured rule's step from the accepted state,
+the residual and Jacobian from the configured provider, :class:`~jaxik.solvers.problem.Problem`,
+acceptance, damping, the stall exit), :func:`run_lane` iterates it in a ``lax.while_loop``
+until the success criterion holds, the maximum number of iterations (MNI, thesis 6.1.9) is
+used up, the stall exit ends the trial or a numerical failure occurs, and
+:func:`finalize_lane` / :func:`lane_result` turn the state into an :class:`IKResult`. A lane
+that has finished is frozen (its state is selected unchanged), so under ``vmap`` the result of
+a target does not depend on the other targets of the batch. ``run_lane`` can also stop after
+a given number of further iterations and be resumed later from the returned state (the
+multi-start runners of :mod:`jaxik.multistart` advance lanes in rounds); the result is the
+same as one uninterrupted run. The restart pool's lanes start new trials inside their rounds
+through ``step_lane(..., restart=...)``: the same iterations as ``init_lane`` + ``run_lane``.
 
 All functions here act on a single target and are ``vmap``-ed by the callers.
 """
@@ -27,8 +32,8 @@ from .problem import Problem
 from .residual import pose_criterion, pose_errors
 from .result import IKResult, Status
 
-__all__ = ["IKResult", "LaneState", "Status", "init_lane", "run_lane", "finalize_lane",
-           "solve_lane"]
+__all__ = ["IKResult", "LaneState", "Status", "init_lane", "step_lane", "run_lane",
+           "finalize_lane", "lane_result", "solve_lane"]
 
 
 class LaneState(NamedTuple):
@@ -50,117 +55,177 @@ class LaneState(NamedTuple):
     best_q: Any      # best configuration visited (feasible first, then lowest merit)
     best_merit: Any
     best_feas: Any
+    slow: Any        # stall exit: iterations in a row without enough progress (int32)
 
 
 def _select(pred, a, b):
     return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
 
 
-# ---------------------------------------------------------------------- lane functions
-def init_lane(chain: Chain, cfg: SolverConfig, T_target, q0):
-    """Initial state of one lane (start configuration ``q0``, thesis 6.1.11)."""
-    dtype = T_target.dtype
-    P = Problem(chain, cfg, dtype)
-    valid = jnp.all(jnp.isfinite(T_target)) & jnp.all(jnp.isfinite(q0))
-    Tt = jnp.where(valid, T_target, jnp.eye(4, dtype=dtype))
+def _target(T_target):
+    """Whether the target is finite, and the target to iterate on (identity if not)."""
+    valid = jnp.all(jnp.isfinite(T_target))
+    return valid, jnp.where(valid, T_target, jnp.eye(4, dtype=T_target.dtype))
+
+
+def _start_x(P: Problem, q0):
+    """The iterated joints of a start configuration (thesis 6.1.11): non-finite entries 0,
+    mapped, limited revolute joints wrapped to their in-range representative
+    (:meth:`Problem.wrap`), then clamped into the limits (``joint_limits="clamp"``): the same
+    map as every step's (:func:`_propose`)."""
     q0 = jnp.where(jnp.isfinite(q0), q0, jnp.zeros_like(q0))
-    if cfg.joint_limits == "clamp":
-        q0 = jnp.where(P.mask, jnp.clip(q0, P.lo, P.hi), q0)
     x0 = P.wrap(P.jm.from_q(q0))
-    q, a, e, J, T, J6, merit, ok, inr = P.evaluate(x0, Tt)
+    if P.cfg.joint_limits == "clamp":
+        x0 = jnp.where(P.mask, jnp.clip(x0, P.lo, P.hi), x0)
+    return x0
+
+
+def _fresh(P: Problem, valid, x0, ev) -> LaneState:
+    """The state of a trial that starts at ``x0`` (evaluated: ``ev``)."""
+    cfg, dtype = P.cfg, P.dtype
+    q, a, e, J, T, J6, merit, ok, inr = ev
     if not P.keeps_pose:  # only objectives look at the pose and geometric Jacobian
         T, J6 = jnp.zeros((0,), dtype), jnp.zeros((0,), dtype)
     opt = P.tx.init(x0) if P.tx is not None else ()
-    n = q0.shape[0]
     feas = inr | (not P.require)
     done = ok | ~valid | (cfg.max_iters <= 0)
     status = jnp.where(~valid, Status.INVALID_TARGET,
                        jnp.where(ok, Status.SUCCESS,
                                  jnp.where(done, Status.MAX_ITERATIONS, Status.RUNNING)))
+    i32 = jnp.int32
     return LaneState(x=x0, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok,
-                     lam=jnp.asarray(cfg.damping_factor, dtype), gprev=jnp.zeros((n,), dtype),
-                     opt=opt, it=jnp.zeros((), jnp.int32), done=done,
-                     status=jnp.asarray(status, jnp.int32), best_q=q, best_merit=merit,
-                     best_feas=feas)
+                     lam=jnp.asarray(cfg.damping_factor, dtype),
+                     gprev=jnp.zeros((q.shape[0],), dtype), opt=opt, it=jnp.zeros((), i32),
+                     done=done, status=jnp.asarray(status, i32), best_q=q, best_merit=merit,
+                     best_feas=feas, slow=jnp.zeros((), i32))
+
+
+def _propose(P: Problem, s: LaneState, Tt):
+    """The candidate of the next iteration: the rule's step from the accepted state, mapped
+    back, wrapped and clamped; plus the rule's updated state."""
+    dx, gprev, opt = P.step(s, Tt)
+    xc = P.wrap(P.jm.normalize(s.x + dx))
+    if P.cfg.joint_limits == "clamp":
+        xc = jnp.where(P.mask, jnp.clip(xc, P.lo, P.hi), xc)
+    return xc, gprev, opt
+
+
+def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev) -> LaneState:
+    """The state after evaluating candidate ``xc`` (``ev``): acceptance, damping, the best
+    configuration visited, the stall exit and the end of the iterations."""
+    cfg = P.cfg
+    q, a, e, J, T, J6, merit, ok, inr = ev
+    if not P.keeps_pose:
+        T, J6 = s.T, s.J6
+    mni = jnp.asarray(cfg.max_iters, jnp.int32)
+    finite = jnp.isfinite(merit) & jnp.all(jnp.isfinite(xc)) & jnp.all(jnp.isfinite(J))
+    adaptive = cfg.effective_damping == "adaptive"
+    G = cfg.damping_gain
+    if cfg.accepts_steps:
+        accept = finite & ((merit < s.merit) | ok)
+        fail = jnp.zeros((), bool)
+        grow = ~accept
+    else:
+        accept = finite
+        fail = ~finite
+        grow = ~(merit < s.merit)  # ADF without rejection
+    if adaptive:
+        lam = jnp.where(grow, jnp.minimum(s.lam * G, cfg.damping_max),
+                        jnp.maximum(s.lam / G, cfg.damping_min))
+    else:
+        lam = s.lam
+    cand = s._replace(x=xc, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok,
+                      gprev=gprev, opt=opt)
+    new = _select(accept, cand, s)
+    it = s.it + 1
+    feas = inr | (not P.require)
+    better = accept & ((feas & ~s.best_feas) | ((feas == s.best_feas) &
+                                                  (merit < s.best_merit)))
+    okn = new.ok
+    if cfg.stall_exit:
+        progress = accept & (merit < cfg.stall_ratio * s.merit)
+        slow = jnp.where(progress, 0, s.slow + 1).astype(jnp.int32)
+        stalled = slow >= cfg.stall_limit
+        if adaptive:
+            stalled = stalled | (lam >= cfg.damping_max)
+        stalled = stalled & ~okn
+    else:
+        slow, stalled = s.slow, jnp.zeros((), bool)
+    done = okn | fail | (it >= mni) | stalled
+    status = jnp.where(okn, Status.SUCCESS,
+                       jnp.where(fail, Status.NUMERICAL_FAILURE,
+                                 jnp.where(stalled, Status.STALLED,
+                                           jnp.where(it >= mni, Status.MAX_ITERATIONS,
+                                                     Status.RUNNING)))).astype(jnp.int32)
+    return new._replace(lam=lam, it=it, done=done, status=status,
+                        best_q=jnp.where(better, q, s.best_q),
+                        best_merit=jnp.where(better, merit, s.best_merit),
+                        best_feas=jnp.where(better, feas, s.best_feas), slow=slow)
+
+
+# ---------------------------------------------------------------------- lane functions
+def init_lane(chain: Chain, cfg: SolverConfig, T_target, q0) -> LaneState:
+    """Initial state of one lane (start configuration ``q0``, thesis 6.1.11)."""
+    P = Problem(chain, cfg, T_target.dtype)
+    valid, Tt = _target(T_target)
+    x0 = _start_x(P, q0)
+    return _fresh(P, valid & jnp.all(jnp.isfinite(q0)), x0, P.evaluate(x0, Tt))
+
+
+def step_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState,
+              restart=None) -> LaneState:
+    """One iteration of one lane; a lane that is done comes back unchanged.
+
+    ``restart = (fresh, q0)``: where ``fresh`` is True the lane instead starts a new trial at
+    ``q0``, with the one evaluation this iteration makes (the state :func:`init_lane` gives):
+    the lane-refill runner (:mod:`jaxik.multistart.pool`) starts trials this way inside its
+    rounds, so its trials are exactly the driver's."""
+    P = Problem(chain, cfg, T_target.dtype)
+    valid, Tt = _target(T_target)
+    xc, gprev, opt = _propose(P, s, Tt)
+    if restart is None:
+        new = _advance(P, s, xc, gprev, opt, P.evaluate(xc, Tt))
+        return _select(s.done, s, new)
+    fresh, q0 = restart
+    x0 = _start_x(P, q0)
+    xc = jnp.where(fresh, x0, xc)
+    ev = P.evaluate(xc, Tt)
+    new = _select(fresh, _fresh(P, valid & jnp.all(jnp.isfinite(q0)), x0, ev),
+                  _advance(P, s, xc, gprev, opt, ev))
+    return _select(s.done & ~fresh, s, new)
 
 
 def run_lane(chain: Chain, cfg: SolverConfig, T_target, state: LaneState, n_iters=None):
     """Iterate one lane until done, or for at most ``n_iters`` further iterations."""
-    dtype = T_target.dtype
-    P = Problem(chain, cfg, dtype)
-    valid = jnp.all(jnp.isfinite(T_target))
-    Tt = jnp.where(valid, T_target, jnp.eye(4, dtype=dtype))
     mni = jnp.asarray(cfg.max_iters, jnp.int32)
     stop_at = mni if n_iters is None else jnp.minimum(mni, state.it + jnp.asarray(n_iters,
                                                                                  jnp.int32))
-    accepts = cfg.accepts_steps
 
     def cond(s):
         return (~s.done) & (s.it < stop_at)
 
-    def body(s):
-        dx, gprev, opt = P.step(s, Tt)
-        xc = P.wrap(P.jm.normalize(s.x + dx))
-        if cfg.joint_limits == "clamp":
-            xc = jnp.where(P.mask, jnp.clip(xc, P.lo, P.hi), xc)
-        q, a, e, J, T, J6, merit, ok, inr = P.evaluate(xc, Tt)
-        if not P.keeps_pose:
-            T, J6 = s.T, s.J6
-        finite = jnp.isfinite(merit) & jnp.all(jnp.isfinite(xc)) & jnp.all(jnp.isfinite(J))
-        if accepts:
-            accept = finite & ((merit < s.merit) | ok)
-            G = cfg.damping_gain
-            if cfg.effective_damping == "adaptive":
-                lam = jnp.where(accept, jnp.maximum(s.lam / G, cfg.damping_min),
-                                jnp.minimum(s.lam * G, cfg.damping_max))
-            else:
-                lam = s.lam
-            fail = jnp.zeros((), bool)
-        else:
-            accept = finite
-            fail = ~finite
-            if cfg.effective_damping == "adaptive":  # ADF without rejection
-                G = cfg.damping_gain
-                lam = jnp.where(merit < s.merit, jnp.maximum(s.lam / G, cfg.damping_min),
-                                jnp.minimum(s.lam * G, cfg.damping_max))
-            else:
-                lam = s.lam
-        cand = s._replace(x=xc, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok,
-                          gprev=gprev, opt=opt)
-        new = _select(accept, cand, s)
-        it = s.it + 1
-        feas = inr | (not P.require)
-        better = accept & ((feas & ~s.best_feas) | ((feas == s.best_feas) &
-                                                      (merit < s.best_merit)))
-        best_q = jnp.where(better, q, s.best_q)
-        best_merit = jnp.where(better, merit, s.best_merit)
-        best_feas = jnp.where(better, feas, s.best_feas)
-        okn = new.ok
-        done = okn | fail | (it >= mni)
-        status = jnp.where(okn, Status.SUCCESS,
-                           jnp.where(fail, Status.NUMERICAL_FAILURE,
-                                     jnp.where(it >= mni, Status.MAX_ITERATIONS,
-                                               Status.RUNNING))).astype(jnp.int32)
-        # a finished lane never changes: without vmap the body does not run once cond is
-        # False, and under vmap jax's while_loop batching selects the old carry for lanes
-        # whose cond is False, so no explicit freeze is needed here
-        return new._replace(lam=lam, it=it, done=done, status=status, best_q=best_q,
-                            best_merit=best_merit, best_feas=best_feas)
-
-    return jax.lax.while_loop(cond, body, state)
+    return jax.lax.while_loop(cond, lambda s: step_lane(chain, cfg, T_target, s), state)
 
 
 def finalize_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState) -> IKResult:
     """Result of one lane: the successful configuration, otherwise the best one visited
-    (feasible first, then lowest residual), with its true pose errors. Unlimited revolute
-    joints are returned in (-pi, pi]. An invalid target (non-finite: the entry points turn
-    non-rigid targets into NaN ones under jit) gives ``status = INVALID_TARGET``,
-    ``success = False`` and zero error fields."""
+    (feasible first, then lowest residual); :func:`lane_result`."""
+    return lane_result(chain, cfg, T_target, jnp.where(s.ok, s.q, s.best_q), s.status, s.it)
+
+
+def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations) -> IKResult:
+    """The result at configuration ``q`` of one target, judged anew from forward kinematics:
+    true pose errors and the success criterion (:mod:`jaxik.metrics.success`); ``status`` is
+    the iterations' own (a failure keeps it; a success claimed by the iterations that the
+    final check does not confirm becomes ``MAX_ITERATIONS``; a reached pose with a joint out of
+    range ``OUT_OF_RANGE``). Unlimited revolute joints are returned in (-pi, pi]. An invalid
+    target (non-finite: the entry points turn non-rigid targets into NaN ones under jit) gives
+    ``status = INVALID_TARGET``, ``success = False`` and zero error fields. Every runner
+    (the driver's lanes, the multi-start runners, the restart pool) reports through it."""
     dtype = T_target.dtype
     P = Problem(chain, cfg, dtype)
-    valid = jnp.all(jnp.isfinite(T_target))
-    Tt = jnp.where(valid, T_target, jnp.eye(4, dtype=dtype))
-    q = P.wrap_unlimited(jnp.where(s.ok, s.q, s.best_q))
+    valid, Tt = _target(T_target)
+    q = P.wrap_unlimited(q)
     T = ee_pose_lane(chain, q, cfg.ee)
     e = P.metric(T, Tt)
     pos, rot = pose_errors(T, Tt)
@@ -168,13 +233,15 @@ def finalize_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState) -> IK
     inr = P.in_range(q)
     success = reached & (inr | (not P.require))
     status = jnp.where(success, Status.SUCCESS,
-                       jnp.where(s.status == Status.SUCCESS, Status.MAX_ITERATIONS, s.status))
-    status = jnp.where(~success & reached & ~inr & (status == Status.MAX_ITERATIONS),
+                       jnp.where(status == Status.SUCCESS, Status.MAX_ITERATIONS, status))
+    status = jnp.where(~success & reached & ~inr & ((status == Status.MAX_ITERATIONS) |
+                                                    (status == Status.STALLED)),
                        Status.OUT_OF_RANGE, status)
     status = jnp.where(valid, status, Status.INVALID_TARGET).astype(jnp.int32)
     zero = jnp.zeros((), dtype)
     i32 = jnp.int32
-    return IKResult(q=q, success=success, reached=reached, in_range=inr, iterations=s.it,
+    return IKResult(q=q, success=success, reached=reached, in_range=inr,
+                    iterations=jnp.asarray(iterations, i32),
                     pos_err=jnp.where(valid, pos, zero), rot_err=jnp.where(valid, rot, zero),
                     residual_norm=jnp.where(valid, jnp.sqrt(dsum(e * e)), zero),
                     status=status, trial=jnp.where(success, 0, -1).astype(i32),

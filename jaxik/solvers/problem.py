@@ -12,6 +12,9 @@ import numpy as np
 
 from ..chain import Chain
 from ..kinematics import ee_pose_lane
+from ..metrics.criteria import margined_tolerances
+from ..rotations import fsum_prod
+from . import lm
 from .config import SolverConfig
 from .joint_maps import JointMap
 from .linalg import dsum
@@ -21,7 +24,18 @@ from .update_rules import (clamp_step, halley_step, inverse_step, least_squares_
                            manipulability_damping, newton_step, null_space_projection,
                            optimal_step_size, sdls_step, transpose_step)
 
-__all__ = ["Problem"]
+__all__ = ["Problem", "inward_limits"]
+
+
+def inward_limits(lower, upper, dtype):
+    """The joint limits in ``dtype``, rounded inwards when that dtype is narrower than theirs
+    (so a float32 configuration within its float32 limits is also within the exact ones)."""
+    lower, upper = jnp.asarray(lower), jnp.asarray(upper)
+    lo, hi = lower.astype(dtype), upper.astype(dtype)
+    if jnp.dtype(lower.dtype).itemsize > jnp.dtype(dtype).itemsize:
+        lo = jnp.where(lo.astype(lower.dtype) < lower, jnp.nextafter(lo, jnp.inf), lo)
+        hi = jnp.where(hi.astype(upper.dtype) > upper, jnp.nextafter(hi, -jnp.inf), hi)
+    return lo, hi
 
 
 class Problem:
@@ -37,8 +51,9 @@ class Problem:
         self.jm = JointMap(cfg.joint_map, chain, dtype)
         lim = np.asarray(chain.limited, dtype=bool)
         self.mask = jnp.asarray(lim)
-        self.lo = jnp.where(self.mask, jnp.asarray(chain.lower).astype(dtype), 0.0)
-        self.hi = jnp.where(self.mask, jnp.asarray(chain.upper).astype(dtype), 0.0)
+        lower, upper = inward_limits(chain.lower, chain.upper, dtype)
+        self.lo = jnp.where(self.mask, lower, 0.0)
+        self.hi = jnp.where(self.mask, upper, 0.0)
         kinds = chain.active_kinds
         rev = np.array([k == "revolute" for k in kinds], dtype=bool) & lim
         # limited revolute joints are kept at the representative angle q + 2 pi k that lies
@@ -54,6 +69,7 @@ class Problem:
         self.obs = cfg.method in ("newton", "lbfgs", "adam")
         self.keeps_pose = bool(self.objectives) or cfg.weighting == "gwpi"
         self.require = cfg.in_range_required
+        self.closed_form = cfg.jacobian == "closed_form"
         if cfg.method in ("lbfgs", "adam"):
             if cfg.method == "adam":
                 import optax  # only the gradient-descent solvers need it (import time)
@@ -114,20 +130,43 @@ class Problem:
         return Je * self.jm.multipliers(x)[None, :]
 
     def evaluate(self, x, T_target):
-        """Everything the loop needs at a (virtual) configuration ``x``."""
+        """Everything the loop needs at a (virtual) configuration ``x``: the residual and
+        its Jacobian from the configured provider (autodiff of the metric, or the closed form
+        of :mod:`jaxik.solvers.lm`), the merit, and the success test at this state."""
+        cfg = self.cfg
         q = self.q_of(x)
         a = self.jm.multipliers(x)
-        e, Je, T, J6 = error_jacobian(self.metric, self.chain, q, T_target, self.cfg.ee)
-        J = Je * a[None, :]
+        if self.closed_form:
+            e, Je, T, J6, pe2, th2 = lm.residual_jacobian(self.chain, q, T_target, cfg.ee)
+        else:
+            e, Je, T, J6 = error_jacobian(self.metric, self.chain, q, T_target, cfg.ee)
+        J = Je * a[None, :] if self.jm.mapped else Je
         if self.obs:
             merit = 0.5 * dsum(e * e) + self.penalty(q)
         else:
             merit = dsum(e * e)
-        reached = pose_criterion(self.cfg.criterion, T, T_target, self.cfg.pos_tol,
-                                 self.cfg.rot_tol, self.parts)
+        if self.closed_form and cfg.criterion == "geodesic":
+            # the geodesic criterion on the errors the residual already holds (its position
+            # part and rotation vector), against the same margined tolerances
+            tp, tr = margined_tolerances(jnp.asarray(cfg.pos_tol, self.dtype),
+                                         jnp.asarray(cfg.rot_tol, self.dtype),
+                                         T_target[:3, 3], self.dtype)
+            tp, tr = jnp.maximum(tp, 0.0), jnp.maximum(tr, 0.0)
+            reached = jnp.isfinite(merit) & (pe2 <= tp * tp) & (th2 <= tr * tr)
+        else:
+            reached = pose_criterion(cfg.criterion, T, T_target, cfg.pos_tol, cfg.rot_tol,
+                                     self.parts)
         inr = self.in_range(q)
         ok = reached & (inr | (not self.require))
         return q, a, e, J, T, J6, merit, ok, inr
+
+    def held(self, s):
+        """The active set of the box constraints (``active_set=True``): joints at a limit
+        that the residual's gradient ``J^T e`` pushes further out (descent is ``-J^T e``).
+        Without it a clamped joint keeps absorbing its share of every step, so the free
+        joints never take the whole correction and the iteration stalls at the limit."""
+        g = fsum_prod(s.J, s.e[:, None], axis=0)
+        return self.mask & (((s.q <= self.lo) & (g > 0)) | ((s.q >= self.hi) & (g < 0)))
 
     def context(self, s):
         return Context(self.chain, s.q, s.a, s.T, s.J6, self.lo, self.hi, self.mask)
@@ -170,6 +209,9 @@ class Problem:
         elif method in ("jpi", "dls"):
             lam2 = self.damping2(s) if method == "dls" or cfg.damping not in (None, "none") \
                 else jnp.zeros((), self.dtype)
+            hold = self.held(s) if cfg.active_set else None
+            if hold is not None:
+                s = s._replace(J=jnp.where(hold[None, :], 0.0, s.J))
             winv = None
             if cfg.weighting == "gwpi":
                 grad = cfg.gwpi_cost.gradient(self.context(s))
@@ -180,6 +222,8 @@ class Problem:
                 d = least_squares_step(s.J, s.e, jnp.ones((), self.dtype), lam2, None, winv)
                 k = optimal_step_size(s.J, s.e, d)
             dx = least_squares_step(s.J, s.e, k, lam2, v, winv, cfg.projector)
+            if hold is not None:
+                dx = jnp.where(hold, 0.0, dx)
         elif method == "sdls":
             dx = sdls_step(s.J, s.e, k, cfg.sdls_gamma_max)
             v = self.self_motion(s)

@@ -24,9 +24,10 @@ class Status:
     OUT_OF_RANGE = 2       #: target pose reached, but a limited joint is out of range
     NUMERICAL_FAILURE = 3  #: a step produced non-finite values; last finite state returned
     INVALID_TARGET = 4     #: non-finite or non-rigid target or start (seen under a caller's jit)
+    STALLED = 5            #: the stall exit ended the iterations (``SolverConfig.stall_exit``)
 
     names = {0: "success", 1: "max_iterations", 2: "out_of_range", 3: "numerical_failure",
-             4: "invalid_target", -1: "running"}
+             4: "invalid_target", 5: "stalled", -1: "running"}
 
     @classmethod
     def name_of(cls, codes) -> np.ndarray:

@@ -337,13 +337,14 @@ def render(cfg, strict: bool = True) -> str:
         for prefix, v, d in (("PTOL", pos, _THESIS_TOL[0]), ("RTOL", rot, _THESIS_TOL[1])):
             if v is not None and not _close(v, d, strict):
                 parts.append(prefix + _fmt(v))
-    for name in ("step_rule", "ee", "lbfgs_memory", "reject_divergent", "weight_cost"):
+    for name in ("step_rule", "ee", "lbfgs_memory", "reject_divergent", "weight_cost",
+                 "jacobian", "active_set", "stall_exit"):
         if getattr(cfg, name) != defaults[name]:
             fail(name, "has no token")
     if tuple(cfg.objectives) != ():
         fail("objectives", "have no token")
     for name in ("damping_min", "damping_max", "manip_threshold", "stiffness", "max_step",
-                 "gpm_gain", "learning_rate", "sdls_gamma_max"):
+                 "gpm_gain", "learning_rate", "sdls_gamma_max", "stall_ratio", "stall_limit"):
         v = _number(cfg, name, strict)
         if v is not None and not _close(v, defaults[name], strict):
             fail(name, "has no token")

@@ -98,6 +98,16 @@ def check_hyperparameters(cfg) -> None:
     if lo is not None and hi is not None and np.any(lo > hi):
         raise ValueError(f"config: damping_min ({cfg.damping_min!r}) must not exceed "
                          f"damping_max ({cfg.damping_max!r})")
+    a = _get(cfg, "stall_ratio")
+    if a is not None and not (np.all(a > 0) and np.all(a <= 1)):
+        raise ValueError(f"config: stall_ratio must be in (0, 1] (a trial stalls when the "
+                         f"merit does not fall below stall_ratio times its value), got "
+                         f"{cfg.stall_ratio!r}")
+    a = _get(cfg, "stall_limit")
+    if a is not None and not (a.ndim == 0 and np.isfinite(a) and float(a) == np.floor(a)
+                              and a >= 1):
+        raise ValueError(f"config: stall_limit must be a whole number >= 1 of iterations, "
+                         f"got {cfg.stall_limit!r}")
     m = cfg.lbfgs_memory
     if isinstance(m, bool) or not isinstance(m, numbers.Integral) or m < 1:
         raise ValueError(f"config: lbfgs_memory must be an integer >= 1, got {m!r}")
