@@ -322,7 +322,9 @@ def test_unreachable_targets_fail_cleanly(chain, targets, key):
     r = solve(chain, T, config=key)
     assert not bool(r.success[:6].any())
     assert bool(jnp.all(jnp.isfinite(r.q))) and bool(jnp.all(jnp.isfinite(r.pos_err)))
-    assert np.all(np.asarray(r.status)[:6] == Status.MAX_ITERATIONS)
+    # the default config's trials end by its stall exit; a thesis key runs its MNI out
+    want = Status.STALLED if key is None else Status.MAX_ITERATIONS
+    assert np.all(np.asarray(r.status)[:6] == want)
     assert np.all(np.asarray(r.pos_err)[:6] > 0.5)
     lo, hi = np.asarray(chain.lower), np.asarray(chain.upper)
     assert np.all((np.asarray(r.q) >= lo) & (np.asarray(r.q) <= hi))

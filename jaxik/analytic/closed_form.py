@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..solvers.inputs import bucket_size
 from .arm import (ArmParams, arm_params, check_chain, check_frame, fk_wrist, inv_transform,
                   rot_0k, wrist_position, wrist_target)
 from .branches import (angle_diff, midrange_branch, midrange_weights, midrange_weights_from,
@@ -137,11 +138,9 @@ def ik_single(R, p, phi, params: ArmParams):
 
 
 def bucket(n: int) -> int:
-    """Padded batch size (the next power of two, at least 8): a handful of compiled shapes."""
-    b = 8
-    while b < n:
-        b *= 2
-    return b
+    """Padded batch size: jaxik's padding rule (:func:`jaxik.solvers.inputs.bucket_size`),
+    at least 8: a handful of compiled shapes."""
+    return max(bucket_size(n), 8)
 
 
 def pad_rows(x, B: int):

@@ -1,5 +1,5 @@
-"""The default solver's entry: targets padded to a power-of-two bucket (on the host when they
-are concrete, so every batch size of a bucket shares one compiled program), the restart pool
+"""The restart pool's entry: targets padded to their bucket (:func:`bucket_size`; on the host
+when they are concrete, so every batch size of a bucket shares one compiled program), the pool
 (:mod:`jaxik.multistart.pool`) run on them, the result cut and reshaped; traced inputs get the
 implicit-function derivative (:mod:`jaxik.solvers.implicit`)."""
 
@@ -13,7 +13,7 @@ from ..chain import Chain
 from ..compile_options import jit
 from ..memo import ObjectMemo, count_trace
 from ..solvers.implicit import implicit_solve
-from ..solvers.inputs import is_concrete
+from ..solvers.inputs import bucket_size, is_concrete
 from ..solvers.result import IKResult
 from .pool import lanes_for, pool_solve
 from .pool_bank import cached_bank
@@ -24,14 +24,6 @@ __all__ = ["pool_call", "differentiable", "shape_result", "bucket_size", "on_dev
 
 def shape_result(res: IKResult, lead) -> IKResult:
     return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
-
-
-def bucket_size(n: int) -> int:
-    """Padded batch size of the restart pool (powers of two: few compiled shapes)."""
-    b = 1
-    while b < n:
-        b *= 2
-    return b
 
 
 #: device copies of concrete chains, per chain object; and the copies made, by themselves

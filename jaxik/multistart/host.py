@@ -17,23 +17,23 @@ import numpy as np
 from ..memo import count_trace
 from ..solvers.driver import finalize_lane, init_lane, run_lane
 from ..solvers.result import IKResult
+from ..solvers.inputs import bucket_size
 from .entry import pool_call
 from .starts import kdtree_starts
 from .traced import group_trials
 
 __all__ = ["HostRunner", "LADDER", "BLOCK_LANES", "ladder_fit"]
 
-#: working-set sizes (lanes); the largest is the block size
-LADDER = (8, 32, 128, 512, 2048)
+#: working-set sizes (lanes): the sizes of the one padding rule
+#: (:func:`jaxik.solvers.inputs.bucket_size`) from 8 to the block size, the largest
+LADDER = tuple(bucket_size(8 * 4 ** i) for i in range(5))
 BLOCK_LANES = LADDER[-1]
 
 
 def ladder_fit(n: int) -> int:
-    """The smallest ladder size holding ``n`` lanes (``n <= BLOCK_LANES``)."""
-    for c in LADDER:
-        if c >= n:
-            return c
-    return BLOCK_LANES
+    """The smallest ladder size holding ``n`` lanes (``n <= BLOCK_LANES``): the padding
+    rule's size, at least :data:`LADDER`'s first."""
+    return min(max(bucket_size(n), LADDER[0]), BLOCK_LANES)
 
 
 @jax.jit
@@ -165,7 +165,7 @@ class HostRunner:
         return jnp.asarray(out)
 
     def restart(self, cfg, T, q0, active, k, seed):
-        """The restart pool on the active targets only (padded to its power-of-two bucket by
+        """The restart pool on the active targets only (padded to its bucket by
         :func:`jaxik.multistart.entry.pool_call`); the other rows are left empty."""
         T_np = np.asarray(T)
         N = T_np.shape[0]

@@ -23,7 +23,7 @@ from .config import SolverConfig, make_config
 from .residual import metric_size
 
 __all__ = ["ORTHONORMAL_TOL", "check_targets", "sanitize_targets", "orthonormalize",
-           "default_q0", "prepare", "is_concrete", "check_int", "run_dtype"]
+           "default_q0", "prepare", "is_concrete", "check_int", "run_dtype", "bucket_size"]
 
 #: largest |R^T R - I| (and |last row - (0, 0, 0, 1)|) accepted in a target; rotations within
 #: it are replaced by the nearest rotation matrix
@@ -264,3 +264,17 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
     if N:
         T, _ = sanitize_targets(T)
     return T, q0.reshape((N, chain.dof)), cfg, lead
+
+
+def bucket_size(n: int) -> int:
+    """The one padding rule of jaxik's compiled batch programs: ``n`` rows are padded to the
+    next size of 1, 2, 8, 32, 128, 512, ... (times four from 8), so few programs cover every
+    batch size (the restart pool pads a call's targets to it; the host runner's working sets,
+    :func:`jaxik.multistart.host.ladder_fit`, the sizes from 8 up to its block; the analytic
+    PR2 solver's batches, the sizes from 8)."""
+    if n <= 2:
+        return max(int(n), 1)
+    b = 8
+    while b < n:
+        b *= 4
+    return b
