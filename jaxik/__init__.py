@@ -13,6 +13,7 @@ from .solvers.implicit import solution_jacobian
 from .control import ControlConfig, Trajectory, generate, track
 from .distributed import solve_batch_on_devices, solve_sharded
 from .stream import solve_stream
+from .com import center_of_mass, com_jacobian
 from .kinematics import (
     ee_poses,
     fk,
@@ -66,4 +67,6 @@ __all__ = [
     "jacobian",
     "fk_and_jacobian",
     "jacobian_autodiff",
+    "center_of_mass",
+    "com_jacobian",
 ]

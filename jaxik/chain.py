@@ -16,6 +16,9 @@ identity for a fixed row. Every joint is turned into a z-axis joint at construct
   ``pre = Rot_x(alpha) Trans_x(a)``, ``post = Rot_z(theta0) Trans_z(d)``;
 * URDF: ``pre = origin @ A``, ``post = A.T``.
 
+A mimic row (``mimic_rows[i] >= 0``) moves by ``mimic_multiplier[i] * q_leader +
+mimic_offset[i]`` and is not a variable of the chain; see :mod:`jaxik.assemble`.
+
 Static (hashable) fields decide which computation runs; array fields (transforms, limits,
 tool, task points) can change without recompiling anything.
 """
@@ -29,8 +32,9 @@ from typing import Any, Iterable, Sequence
 import jax
 import numpy as np
 
+from .assemble import assemble
 from .dh import LENGTH_UNITS, dh_joint_specs, scale_translation, unit_scale
-from .joints import FIXED, PRISMATIC, REVOLUTE, JointSpec, check_joint
+from .joints import FIXED, PRISMATIC, REVOLUTE, JointSpec
 from .joints import as_point as _point
 from .joints import as_transform as _transform
 from .joints import entries as _triples
@@ -46,12 +50,16 @@ class Chain:
     Static fields (part of the jit cache key): ``kinds``, ``parents``,
     ``joint_names`` (one per row, fixed rows included), ``link_names``, ``limited``,
     ``ee_rows``/``ee_names`` (end-effectors: the row each one is rigidly attached to, -1 for
-    the base) and ``point_rows``/``point_names`` (task points); names resolve to indices at
-    trace time. The chain's own ``name`` is a label outside the cache key (no recompiles).
+    the base), ``point_rows``/``point_names`` (task points), ``mimic_rows`` (per row, the
+    leader row of a mimic joint, -1 for none) and ``body_rows``/``body_names`` (link masses);
+    names resolve to indices at trace time. The chain's own ``name`` is a label outside the
+    cache key (no recompiles).
 
     Array fields: ``pre``, ``post`` (rows x 4 x 4), ``lower``, ``upper`` (dof,), ``base`` (4x4,
-    pose of the chain base in the world frame), ``tools`` (n_ee x 4 x 4, end-effector offsets)
-    and ``points`` (n_points x 3, coordinates in the frame of their row's link).
+    pose of the chain base in the world frame), ``tools`` (n_ee x 4 x 4, end-effector offsets),
+    ``points`` (n_points x 3, coordinates in the frame of their row's link),
+    ``mimic_multiplier``/``mimic_offset`` (rows,), ``masses`` (n_bodies,) and ``coms``
+    (n_bodies x 3, centres of mass in the frame of their row's link).
     """
 
     # arrays
@@ -73,6 +81,14 @@ class Chain:
     ee_names: tuple = field(metadata=dict(static=True))
     point_rows: tuple = field(metadata=dict(static=True))
     point_names: tuple = field(metadata=dict(static=True))
+    # mimic couplings and link inertials (see jaxik.assemble); empty for chains built without
+    mimic_rows: tuple = field(default=(), metadata=dict(static=True))
+    body_rows: tuple = field(default=(), metadata=dict(static=True))
+    body_names: tuple = field(default=(), metadata=dict(static=True))
+    mimic_multiplier: Any = None
+    mimic_offset: Any = None
+    masses: Any = None
+    coms: Any = None
 
     # ------------------------------------------------------------------ derived structure
     @property
@@ -80,32 +96,42 @@ class Chain:
         """Number of rows (joints including fixed ones)."""
         return len(self.kinds)
 
+    def is_mimic(self, row: int) -> bool:
+        """True when ``row`` follows another row (a mimic joint, not a variable)."""
+        return bool(self.mimic_rows) and self.mimic_rows[row] >= 0
+
+    @property
+    def has_mimic(self) -> bool:
+        return any(r >= 0 for r in self.mimic_rows)
+
+    def _is_var(self, row: int) -> bool:
+        return self.kinds[row] != FIXED and not self.is_mimic(row)
+
     @property
     def dof(self) -> int:
-        """Number of actuated (revolute or prismatic) joints, i.e. the length of ``q``."""
-        return sum(k != FIXED for k in self.kinds)
+        """Number of independent (revolute or prismatic, not mimic) joints: the length of q."""
+        return sum(self._is_var(i) for i in range(self.n_rows))
 
     @property
     def q_index(self) -> tuple:
-        """For each row, its index into ``q`` (``-1`` for fixed rows)."""
-        out, j = [], 0
-        for k in self.kinds:
-            if k == FIXED:
-                out.append(-1)
-            else:
-                out.append(j)
-                j += 1
-        return tuple(out)
+        """For each row, the index into ``q`` of the variable that drives it: its own, its
+        leader's for a mimic row, ``-1`` for fixed rows."""
+        own, j = [], 0
+        for i in range(self.n_rows):
+            own.append(j if self._is_var(i) else -1)
+            j += self._is_var(i)
+        return tuple(own[self.mimic_rows[i]] if self.is_mimic(i) else own[i]
+                     for i in range(self.n_rows))
 
     @property
     def active_joint_names(self) -> tuple:
-        """Names of the actuated joints, in ``q`` order."""
-        return tuple(n for n, k in zip(self.joint_names, self.kinds) if k != FIXED)
+        """Names of the independent joints, in ``q`` order (mimic joints are not listed)."""
+        return tuple(n for i, n in enumerate(self.joint_names) if self._is_var(i))
 
     @property
     def active_kinds(self) -> tuple:
-        """Kinds of the actuated joints, in ``q`` order."""
-        return tuple(k for k in self.kinds if k != FIXED)
+        """Kinds of the independent joints, in ``q`` order."""
+        return tuple(k for i, k in enumerate(self.kinds) if self._is_var(i))
 
     @property
     def n_ee(self) -> int:
@@ -165,70 +191,18 @@ class Chain:
     @classmethod
     def from_joints(cls, joints: Sequence[JointSpec], *, name: str = "chain", base=None,
                     end_effectors: Sequence[tuple] | None = None,
-                    points: Sequence[tuple] | None = None) -> "Chain":
-        """Assemble a chain or tree from :class:`JointSpec` rows.
+                    points: Sequence[tuple] | None = None,
+                    bodies: Sequence[tuple] | None = None) -> "Chain":
+        """Assemble a chain or tree from :class:`JointSpec` rows (see :mod:`jaxik.assemble`).
 
         ``end_effectors``: list of ``(name, link_or_row, tool_4x4)``; default one end-effector
         ``"ee"`` on the last row with an identity tool. ``points``: list of
-        ``(name, link_or_row, xyz)`` task points.
+        ``(name, link_or_row, xyz)`` task points. ``bodies``: list of ``(name, link_or_row,
+        mass, com_xyz)`` point masses for :func:`jaxik.center_of_mass`. A spec with ``mimic``
+        set follows its leader row and is not a variable.
         """
-        if isinstance(joints, (str, bytes)) or not hasattr(joints, "__iter__"):
-            raise ValueError(f"joints must be a sequence of JointSpec, got {joints!r}")
-        joints = list(joints)
-        if not joints:
-            raise ValueError("joints must not be empty")
-        kinds, parents, names, links, limited = [], [], [], [], []
-        pre, post, lower, upper = [], [], [], []
-        for i, j in enumerate(joints):
-            lim = check_joint(i, j)
-            kinds.append(j.kind)
-            parents.append(int(j.parent))
-            names.append(j.name)
-            links.append(str(j.link_name or j.name))
-            pre.append(_transform(j.pre, f"joint {j.name!r} fixed transform (pre)"))
-            post.append(_transform(j.post, f"joint {j.name!r} fixed transform (post)"))
-            if lim is not None:
-                lower.append(lim[0])
-                upper.append(lim[1])
-                limited.append(lim[2])
-        if not lower:
-            raise ValueError("a chain needs at least one revolute or prismatic joint; all rows "
-                             "are fixed")
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            raise ValueError(f"duplicate joint names {dup}")
-        base = np.eye(4) if base is None else _transform(base, "base")
-        n = len(joints)
-        proto = cls(pre=None, post=None, lower=None, upper=None, base=None, tools=None,
-                    points=None, name=str(name), kinds=tuple(kinds), parents=tuple(parents),
-                    joint_names=tuple(names), link_names=tuple(links), limited=tuple(limited),
-                    ee_rows=(), ee_names=(), point_rows=(), point_names=())
-        if end_effectors is None:
-            end_effectors = [("ee", n - 1, np.eye(4))]
-        ee_rows, ee_names, tools = [], [], []
-        for ee_name, link, tool in _triples(end_effectors, "end_effectors", "name, link, tool"):
-            ee_rows.append(proto.row_of_link(link))
-            ee_names.append(str(ee_name))
-            tools.append(np.eye(4) if tool is None
-                         else _transform(tool, f"tool of end-effector {ee_name!r}"))
-        if not ee_rows:
-            raise ValueError("end_effectors must not be empty")
-        pt_rows, pt_names, pts = [], [], []
-        for pt_name, link, xyz in _triples(points or [], "points", "name, link, xyz"):
-            pt_rows.append(proto.row_of_link(link))
-            pt_names.append(str(pt_name))
-            pts.append(_point(pt_name, xyz))
-        return _frozen(dataclasses.replace(
-            proto,
-            pre=np.stack(pre) if n else np.zeros((0, 4, 4)),
-            post=np.stack(post) if n else np.zeros((0, 4, 4)),
-            lower=np.asarray(lower, dtype=np.float64),
-            upper=np.asarray(upper, dtype=np.float64),
-            base=base,
-            tools=np.stack(tools) if tools else np.zeros((0, 4, 4)),
-            points=np.stack(pts) if pts else np.zeros((0, 3)),
-            ee_rows=tuple(ee_rows), ee_names=tuple(ee_names),
-            point_rows=tuple(pt_rows), point_names=tuple(pt_names)))
+        return _frozen(assemble(cls, joints, name=name, base=base, end_effectors=end_effectors,
+                                points=points, bodies=bodies))
 
     @classmethod
     def from_dh(cls, rows, *, convention: str, angle_unit: str, length_unit: str,
@@ -262,22 +236,22 @@ class Chain:
                                points=pts)
 
     @classmethod
-    def from_urdf(cls, text_or_path, base_link: str | None = None,
-                  tip_link: str | None = None, *, name: str | None = None) -> "Chain":
-        """Build the serial chain between ``base_link`` and ``tip_link`` of a URDF.
+    def from_urdf(cls, text_or_path, base_link: str | None = None, tip_link=None, *,
+                  name: str | None = None, locked: dict | None = None) -> "Chain":
+        """Build the chain (one tip) or tree (a tuple of tips) joining ``base_link`` to the
+        tip links of a URDF, one end-effector per tip named by its link, in the given order.
 
         ``text_or_path``: URDF XML text or a path to a ``.urdf`` file. Default tip: the single
         leaf link below the base (an error lists the leaves when there are several); default
-        base: the root link above ``tip_link`` (or the single root of the file when no tip is
-        given). Revolute, continuous (unlimited), prismatic and fixed joints are supported on
-        the chain; parts of the file off the chain (floating joints, other roots, mimic
-        joints) do not matter. A ``<mimic>`` joint on the chain is refused with a
-        ``ValueError`` (see :mod:`jaxik.urdf`).
+        base: the root link above the (first) tip. Revolute, continuous (unlimited), prismatic
+        and fixed joints are supported on the chain; ``<mimic>`` joints follow their leader;
+        ``locked={"joint": value}`` makes joints fixed at a value; link ``<inertial>`` masses
+        feed :func:`jaxik.center_of_mass`. See :mod:`jaxik.urdf` and :mod:`jaxik.urdf_tree`.
         """
         from .urdf import chain_from_urdf
 
         return chain_from_urdf(cls, text_or_path, base_link=base_link, tip_link=tip_link,
-                               name=name)
+                               name=name, locked=locked)
 
     # ------------------------------------------------------------------ modifiers
     def with_tool(self, tool, ee=0) -> "Chain":
@@ -356,9 +330,10 @@ class Chain:
         return lo + (hi - lo) * rng.random(shape + (self.dof,))
 
 
-_DATA_FIELDS = ("pre", "post", "lower", "upper", "base", "tools", "points")
+_DATA_FIELDS = ("pre", "post", "lower", "upper", "base", "tools", "points",
+                "mimic_multiplier", "mimic_offset", "masses", "coms")
 _META_FIELDS = ("kinds", "parents", "joint_names", "link_names", "limited", "ee_rows",
-                "ee_names", "point_rows", "point_names")
+                "ee_names", "point_rows", "point_names", "mimic_rows", "body_rows", "body_names")
 
 
 class _Label:
@@ -392,7 +367,7 @@ jax.tree_util.register_pytree_node(Chain, _flatten, _unflatten)
 
 def _frozen(chain: Chain) -> Chain:
     """Make the numpy array fields read-only (chains are shared, e.g. by load_robot's cache)."""
-    for f in ("pre", "post", "lower", "upper", "base", "tools", "points"):
+    for f in _DATA_FIELDS:
         v = getattr(chain, f)
         if isinstance(v, np.ndarray):
             v.flags.writeable = False

@@ -33,6 +33,10 @@ class JointSpec:
     ``lower``/``upper`` are in radians (revolute) or metres (prismatic); ``limited=False``
     marks a joint whose range is nominal only (continuous joints, or joints the thesis leaves
     unlimited): solvers then do not enforce it, sampling and default starts still use it.
+
+    ``mimic``: the name of another moving row this row follows (``""``: an independent joint);
+    its value is ``multiplier * q_leader + offset`` and it is not a variable of the chain. Its
+    limits, where finite, are intersected into the leader's at assembly.
     """
 
     name: str
@@ -44,6 +48,9 @@ class JointSpec:
     upper: float = np.inf
     limited: bool = True
     link_name: str = ""
+    mimic: str = ""
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 def nearest_first(word, choices: Iterable[str]) -> list[str]:

@@ -25,6 +25,7 @@ from .chain import FIXED, PRISMATIC, REVOLUTE, Chain
 __all__ = [
     "ee_pose_lane",
     "jacobian_lane",
+    "link_poses_lane",
     "fk",
     "ee_poses",
     "link_poses",
@@ -98,6 +99,14 @@ def _joint_frames(chain: Chain, q):
     (``M_i = A_i @ M_i(q)``). The child link frame is ``M_i @ post_i``."""
     pre, post, base = _params(chain, q.dtype)
     qi = chain.q_index
+    if chain.has_mimic:
+        # one value per moving row: a mimic row follows its leader's q (multiplier, offset)
+        mov = [i for i, k in enumerate(chain.kinds) if k != FIXED]
+        sel = np.asarray(mov, np.int32)
+        q = (q[np.asarray([qi[i] for i in mov], np.int32)]
+             * jnp.asarray(chain.mimic_multiplier, q.dtype)[sel]
+             + jnp.asarray(chain.mimic_offset, q.dtype)[sel])
+        qi = tuple(mov.index(i) if i in mov else -1 for i in range(chain.n_rows))
     # sin/cos of all joints in one vectorised call (contiguous under vmap), not per column
     cq, sq = jnp.cos(q), jnp.sin(q)
     A, M = [], []
@@ -134,19 +143,21 @@ def _jacobian_single(chain: Chain, q, ee: int, frames=None):
     row = chain.ee_rows[ee]
     on_path = set(chain.ancestors(row)) if row >= 0 else set()
     zero = jnp.zeros(6, dtype=pe.dtype)
-    cols = []
+    cols = [zero] * chain.dof
+    qi = chain.q_index
+    mult = jnp.asarray(chain.mimic_multiplier, q.dtype) if chain.has_mimic else None
     for i, kind in enumerate(chain.kinds):
-        if kind == FIXED:
-            continue
-        if i not in on_path:
-            cols.append(zero)
+        if kind == FIXED or i not in on_path:
             continue
         R, o = A[i]
         z = R[:, 2]
         if kind == REVOLUTE:
-            cols.append(jnp.concatenate([_cross(z, pe - o), z]))
+            col = jnp.concatenate([_cross(z, pe - o), z])
         else:
-            cols.append(jnp.concatenate([z, jnp.zeros_like(z)]))
+            col = jnp.concatenate([z, jnp.zeros_like(z)])
+        if chain.is_mimic(i):  # d(q_i)/d(q_leader) = multiplier: a share of the leader's column
+            col = mult[i] * col
+        cols[qi[i]] = col if cols[qi[i]] is zero else cols[qi[i]] + col
     if not cols:
         return jnp.zeros((6, 0), q.dtype), T
     return jnp.stack(cols, axis=-1), T
@@ -164,6 +175,14 @@ def jacobian_lane(chain: Chain, q, ee: int = 0):
     rows first) and end-effector pose, without batch axes or input checks."""
     J, Tl = _jacobian_single(chain, q, ee)
     return J, _to_matrix(Tl)
+
+
+def link_poses_lane(chain: Chain, q):
+    """World poses ``(n_rows, 4, 4)`` of every row's child link frame for one configuration
+    ``q (dof,)`` (no batch axes, no input checks)."""
+    _, M, post, _ = _joint_frames(chain, q)
+    Ts = [_compose(M[i], _const(post[i])) for i in range(chain.n_rows)]
+    return _to_matrix((jnp.stack([R for R, _ in Ts]), jnp.stack([p for _, p in Ts])))
 
 
 def _map_batch(fn, q):
@@ -224,11 +243,7 @@ def _ee_poses_core(chain, q):
 
 @jax.jit
 def _link_poses_core(chain, q):
-    def one(x):
-        _, M, post, _ = _joint_frames(chain, x)
-        Ts = [_compose(M[i], _const(post[i])) for i in range(chain.n_rows)]
-        return jnp.stack([R for R, _ in Ts]), jnp.stack([p for _, p in Ts])
-    return _to_matrix(_map_batch(one, q))
+    return _map_batch(lambda x: link_poses_lane(chain, x), q)
 
 
 @jax.jit

@@ -1,24 +1,30 @@
-"""URDF (standard-library XML) -> :class:`jaxik.Chain` for the serial path between two links.
+"""URDF (standard-library XML) -> :class:`jaxik.Chain` for the serial path between two links, or
+the tree joining a base link to several tip links (:mod:`jaxik.urdf_tree` walks the graph).
 
-Only the kinematic elements are read: ``<joint>`` origins (xyz, rpy), axes, types and limits.
-Links' ``<inertial>``/``<visual>``/``<collision>`` origins are ignored on purpose.
+Read are the ``<joint>`` origins (xyz, rpy), axes, types, limits and ``<mimic>`` couplings, and
+the links' ``<inertial>`` mass and origin (for :func:`jaxik.center_of_mass`); ``<visual>`` and
+``<collision>`` origins are ignored on purpose.
 
 What is checked where:
 
 * the whole file: well-formed XML with a ``<robot>`` root; every ``<link>`` named, no two
   alike; every ``<joint>`` with a unique name, a ``type``, and ``<parent link>`` /
   ``<child link>`` naming links of the file (these make the link graph);
-* the joints on the requested base -> tip path only: a supported type (revolute, continuous,
-  prismatic, fixed), numeric origin / axis / limits, no ``<mimic>``, a single parent joint per
-  link. Everything off that path (floating or planar joints, other roots, closed loops, mimic
-  joints, malformed numbers) does not matter.
+* the joints on the requested base -> tips tree only: a supported type (revolute, continuous,
+  prismatic, fixed), numeric origin / axis / limits / mimic factors, a single parent joint per
+  link; the inertials of the links that move with the tree. Everything off it (floating or
+  planar joints, other roots, closed loops, malformed numbers) does not matter.
 
-``<mimic>`` joints on the path are refused with a ``ValueError`` naming the joint and its
-leader: a follower joint moves as ``multiplier * q_leader + offset``, a coupling between two
-rows that a :class:`~jaxik.Chain` (one independent ``q`` entry per actuated row) cannot
-express; silently treating the follower as a free joint would give the model an extra joint.
-Choose a ``tip_link`` before the follower, or edit the follower into a ``fixed`` joint at the
-position you need.
+Mimic joints. A follower moves as ``multiplier * q_leader + offset`` (URDF defaults 1 and 0): it
+is a row of the chain but not a variable (not in ``dof`` or ``active_joint_names``), and it
+contributes ``multiplier`` times its own column to the leader's Jacobian column. Its limits,
+where given, are mapped through the coupling and intersected into the leader's limits at
+construction, so a solver that respects the leader's limits respects the follower's. A follower
+whose leader is not on the chain (choose a tip that includes the leader) is a ``ValueError``.
+
+Locked joints. ``locked={"joint": value}`` turns moving joints of the chain into fixed rows
+with their transform at that value (radians or metres, inside the joint's limits): a reduced
+model. Followers of a locked leader are locked with it.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import numpy as np
 
 from . import transforms as tf
 from .joints import FIXED, PRISMATIC, REVOLUTE, JointSpec
+from .urdf_tree import attached_links, tip_tuple, tree_rows
 
 __all__ = ["chain_from_urdf", "parse_urdf"]
 
@@ -79,12 +86,13 @@ def _graph(text_or_path) -> dict:
         raise ValueError(f"malformed URDF: XML parse error: {exc}") from None
     if root.tag != "robot":
         raise ValueError(f"malformed URDF: root element must be <robot>, got <{root.tag}>")
-    links = []
+    links, link_el = [], {}
     for i, el in enumerate(root.findall("link")):
         nm = el.get("name")
         if not nm:
             raise ValueError(f"malformed URDF: <link> number {i + 1} has no name")
         links.append(nm)
+        link_el[nm] = el
     if not links:
         raise ValueError("malformed URDF: no <link> elements")
     dup = sorted({n for n in links if links.count(n) > 1})
@@ -113,7 +121,8 @@ def _graph(text_or_path) -> dict:
             ends[tag] = sub.get("link")
         joints.append(dict(name=nm, type=jt, parent=ends["parent"], child=ends["child"],
                            element=el))
-    return dict(name=root.get("name") or "robot", links=links, joints=joints)
+    return dict(name=root.get("name") or "robot", links=links, joints=joints,
+                link_elements=link_el)
 
 
 def _details(j: dict) -> dict:
@@ -122,14 +131,13 @@ def _details(j: dict) -> dict:
     if jt not in _TYPES:
         raise ValueError(f"joint {nm!r}: type {jt!r} is not supported (revolute, continuous, "
                          f"prismatic, fixed)")
-    mimic = el.find("mimic")
-    if mimic is not None and jt != "fixed":
-        raise ValueError(
-            f"joint {nm!r} is a <mimic> joint (follows {mimic.get('joint')!r} with multiplier "
-            f"{mimic.get('multiplier', '1')}, offset {mimic.get('offset', '0')}): mimic joints on "
-            f"the chain are not supported, because a chain has one independent value per joint "
-            f"and treating it as free would add a joint; choose a tip_link before it or make it "
-            f"a fixed joint")
+    mimic, el_m = None, el.find("mimic")
+    if el_m is not None and jt != "fixed":
+        if not el_m.get("joint"):
+            raise ValueError(f"malformed URDF: <joint name={nm!r}> <mimic> needs joint=...")
+        mimic = (el_m.get("joint"),
+                 _floats(el_m.get("multiplier", "1"), 1, f"<joint name={nm!r}> <mimic multiplier>")[0],
+                 _floats(el_m.get("offset", "0"), 1, f"<joint name={nm!r}> <mimic offset>")[0])
     org = el.find("origin")
     xyz = _floats(org.get("xyz", "0 0 0"), 3, f"<joint name={nm!r}> <origin xyz>") \
         if org is not None else [0, 0, 0]
@@ -156,7 +164,7 @@ def _details(j: dict) -> dict:
         if lower > upper:
             raise ValueError(f"joint {nm!r}: lower limit {lower} is greater than upper "
                              f"limit {upper}")
-    return dict(j, origin=origin, axis=axis, lower=lower, upper=upper)
+    return dict(j, origin=origin, axis=axis, lower=lower, upper=upper, mimic=mimic)
 
 
 def parse_urdf(text_or_path) -> dict:
@@ -169,82 +177,104 @@ def parse_urdf(text_or_path) -> dict:
         d = _details(j)
         d.pop("element")
         joints.append(d)
-    return dict(g, joints=joints)
+    g = dict(g, joints=joints)
+    g.pop("link_elements")
+    return g
 
 
-def _path(graph: dict, base_link, tip_link) -> tuple[str, str, list]:
-    links, joints = graph["links"], graph["joints"]
-    parents: dict[str, list] = {}
-    children: dict[str, list] = {}
-    for j in joints:
-        parents.setdefault(j["child"], []).append(j)
-        children.setdefault(j["parent"], []).append(j)
-    for what, ln in (("base_link", base_link), ("tip_link", tip_link)):
-        if ln is not None and (not isinstance(ln, str) or ln not in links):
-            raise ValueError(f"unknown {what} {ln!r}; links: {links}")
-    if base_link is None and tip_link is None:
-        roots = [ln for ln in links if ln not in parents]
-        if len(roots) != 1:
-            raise ValueError(f"the URDF has {len(roots)} root links {roots}: pass base_link= "
-                             f"and tip_link= to choose the chain")
-        base_link = roots[0]
-    if tip_link is None:
-        leaves, seen, stack = [], {base_link}, [base_link]
-        while stack:
-            ln = stack.pop()
-            kids = [j["child"] for j in children.get(ln, [])]
-            if not kids and ln != base_link:
-                leaves.append(ln)
-            for c in kids:
-                if c not in seen:
-                    seen.add(c)
-                    stack.append(c)
-        if len(leaves) != 1:
-            raise ValueError(f"the URDF has several leaf links {sorted(leaves)} below "
-                             f"{base_link!r}: pass tip_link= to choose one" if leaves else
-                             f"base_link {base_link!r} has no links below it")
-        tip_link = leaves[0]
-    path, link, seen = [], tip_link, {tip_link}
-    while link != base_link:
-        up = parents.get(link, [])
-        if len(up) > 1:
-            raise ValueError(f"malformed URDF: link {link!r} on the chain has more than one parent "
-                             f"joint {[j['name'] for j in up]}")
-        if not up:
-            if base_link is None:
-                base_link = link  # the root above tip_link
-                break
-            raise ValueError(f"tip_link {tip_link!r} is not a descendant of base_link "
-                             f"{base_link!r}")
-        j = up[0]
-        if j["parent"] in seen:
-            raise ValueError(f"malformed URDF: the joints above tip_link {tip_link!r} form a "
-                             f"cycle through link {j['parent']!r}")
-        seen.add(j["parent"])
-        path.append(j)
-        link = j["parent"]
-    path.reverse()
-    if not path:
-        raise ValueError(f"base_link {base_link!r} and tip_link {tip_link!r} are the same link")
-    return base_link, tip_link, path
+def _inertial(graph, link):
+    """``(mass, com_xyz)`` of a link's ``<inertial>`` in the link frame, or None."""
+    el = graph["link_elements"][link].find("inertial")
+    if el is None or el.find("mass") is None:
+        return None
+    m = _floats(el.find("mass").get("value", "0"), 1, f"<link name={link!r}> <mass value>")[0]
+    if m < 0:
+        raise ValueError(f"malformed URDF: <link name={link!r}> has a negative mass {m}")
+    org = el.find("origin")
+    xyz = _floats(org.get("xyz", "0 0 0"), 3, f"<link name={link!r}> <inertial> <origin xyz>") \
+        if org is not None else [0.0, 0.0, 0.0]
+    return m, np.asarray(xyz, np.float64)
 
 
-def chain_from_urdf(cls, text_or_path, base_link=None, tip_link=None, name=None):
+def _bodies(graph, base_link, rows):
+    """Point masses of the links that move with the tree, in their row's link frame."""
+    out = []
+    for link, row, fixed in attached_links(graph, base_link, rows):
+        inert = _inertial(graph, link)
+        if inert is None:
+            continue
+        T = np.eye(4)
+        for j in fixed:
+            T = T @ _details(j)["origin"]
+        out.append((link, row, inert[0], T[:3, :3] @ inert[1] + T[:3, 3]))
+    return out
+
+
+def _motion(kind, value):
+    return tf.trans(0, 0, value) if kind == PRISMATIC else tf.rpy_matrix(0, 0, value)
+
+
+def _locked_values(locked, details, where):
+    """Validated ``{joint: value}`` with the followers of locked leaders added."""
+    if locked is None:
+        return {}
+    if not isinstance(locked, dict):
+        raise ValueError(f"locked must be a dict {{joint name: value}}, got {locked!r}")
+    moving = {j["name"]: j for j in details if _TYPES[j["type"]] != FIXED}
+    out = {}
+    for nm, v in locked.items():
+        if nm not in moving:
+            raise ValueError(f"locked joint {nm!r} (argument locked) is not a moving joint of "
+                             f"the chain {where}; moving joints: {sorted(moving)}")
+        try:
+            x = float(v) if not isinstance(v, (str, bytes, bool)) else float("nan")
+        except (TypeError, ValueError):
+            x = float("nan")
+        j = moving[nm]
+        if not j["lower"] <= x <= j["upper"]:
+            raise ValueError(f"locked value {v!r} of joint {nm!r} (argument locked) must be a "
+                             f"number inside its limits [{j['lower']}, {j['upper']}]")
+        out[nm] = x
+    grew = True
+    while grew:  # a follower of a locked joint is locked with it
+        grew = False
+        for j in details:
+            if j["mimic"] and j["name"] not in out and j["mimic"][0] in out:
+                out[j["name"]] = j["mimic"][1] * out[j["mimic"][0]] + j["mimic"][2]
+                grew = True
+    return out
+
+
+def chain_from_urdf(cls, text_or_path, base_link=None, tip_link=None, name=None, locked=None):
     """See :meth:`jaxik.Chain.from_urdf`."""
     graph = _graph(text_or_path)
-    base_link, tip_link, path = _path(graph, base_link, tip_link)
+    tips = tip_tuple(tip_link)
+    base_link, tips, rows, parents, tip_rows = tree_rows(graph, base_link, tips)
+    details = [_details(j) for j in rows]
+    where = f"from {base_link!r} to {tips[0]!r}" if len(tips) == 1 else \
+        f"from {base_link!r} to {list(tips)}"
+    lock = _locked_values(locked, details, where)
     specs = []
-    for i, j in enumerate(_details(j) for j in path):
+    for j, parent in zip(details, parents):
         kind = _TYPES[j["type"]]
+        mimic = j["mimic"] if kind != FIXED and j["name"] not in lock else None
         if kind == FIXED:
             pre, post = j["origin"], np.eye(4)
+        elif j["name"] in lock:
+            A = tf.align_z_to(j["axis"])
+            pre, post, kind = j["origin"] @ A @ _motion(kind, lock[j["name"]]) @ A.T, np.eye(4), FIXED
         else:
             A = tf.align_z_to(j["axis"])
             pre, post = j["origin"] @ A, A.T
-        specs.append(JointSpec(name=j["name"], kind=kind, parent=i - 1, pre=pre, post=post,
+        specs.append(JointSpec(name=j["name"], kind=kind, parent=parent, pre=pre, post=post,
                                lower=j["lower"], upper=j["upper"],
-                               limited=j["type"] != "continuous", link_name=j["child"]))
+                               limited=j["type"] != "continuous", link_name=j["child"],
+                               mimic=mimic[0] if mimic else "",
+                               multiplier=mimic[1] if mimic else 1.0,
+                               offset=mimic[2] if mimic else 0.0))
     if all(s.kind == FIXED for s in specs):
-        raise ValueError(f"the chain from {base_link!r} to {tip_link!r} has only fixed joints")
+        raise ValueError(f"the chain {where} has only fixed joints" if not lock else
+                         f"the chain {where} has only fixed or locked joints")
     return cls.from_joints(specs, name=name or graph["name"],
-                           end_effectors=[(tip_link, len(specs) - 1, np.eye(4))])
+                           end_effectors=[(t, r, np.eye(4)) for t, r in zip(tips, tip_rows)],
+                           bodies=_bodies(graph, base_link, rows))

@@ -166,7 +166,8 @@ def test_with_limits_and_names_errors():
 def test_chain_is_a_pytree_with_static_structure():
     c = jaxik.load_robot("pa10")
     leaves, treedef = jax.tree_util.tree_flatten(c)
-    assert len(leaves) == 7
+    # pre, post, lower, upper, base, tools, points, mimic multiplier/offset, masses, coms
+    assert len(leaves) == 11
     c2 = jax.tree_util.tree_unflatten(treedef, leaves)
     assert c2.kinds == c.kinds and c2.dof == 7
     scaled = jax.tree_util.tree_map(lambda x: x, c)

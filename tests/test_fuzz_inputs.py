@@ -145,8 +145,9 @@ def test_from_urdf_fuzz(n, mutation, seed):
         assert ("URDF" in msg or "joint " in msg or "tip_link" in msg or "link" in msg), msg
         return
     # accepted: only a well-formed chain (a joint back into the base link is off the chain)
-    assert mutation in ("none", "cycle"), mutation
-    assert c.dof == n
+    # a mimic of j0 on a later joint is honoured: one variable fewer
+    assert mutation in ("none", "cycle", "mimic"), mutation
+    assert c.dof == n - (mutation == "mimic")
     q = c.random_q(3, seed=1)
     T = np.asarray(jaxik.fk(c, q))
     assert np.all(np.isfinite(T))

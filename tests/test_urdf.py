@@ -190,14 +190,17 @@ def test_default_base_is_the_root_above_the_tip():
     assert jaxik.Chain.from_urdf(text, base_link="b").ee_names == ("l2",)
 
 
-def test_mimic_joint_on_the_chain_is_refused_by_name():
+def test_mimic_joint_follows_its_leader_and_narrows_its_limits():
     text = _robot(_links("b", "l1", "l2"), _joint("j1", "b", "l1"),
                   _joint("j2", "l1", "l2", extra='<limit lower="-1" upper="1"/>'
                                                  '<mimic joint="j1" multiplier="-1" offset="0.5"/>'))
-    with pytest.raises(ValueError, match=r"joint 'j2' is a <mimic> joint \(follows 'j1' with "
-                                         r"multiplier -1, offset 0.5\)"):
-        jaxik.Chain.from_urdf(text)
-    # the part before the follower is usable
+    c = jaxik.Chain.from_urdf(text)
+    assert c.dof == 1 and c.active_joint_names == ("j1",) and c.n_rows == 2
+    # j2 = 0.5 - j1 in [-1, 1]  <=>  j1 in [-0.5, 1.5], intersected with j1's own [-1, 1]
+    np.testing.assert_allclose([c.lower[0], c.upper[0]], [-0.5, 1.0])
+    q = np.array([0.3])
+    np.testing.assert_allclose(np.asarray(jaxik.fk(c, q)), _planar_fk([0.3, 0.5 - 0.3]), atol=1e-12)
+    # the part before the follower is a chain of its own
     assert jaxik.Chain.from_urdf(text, tip_link="l1").active_joint_names == ("j1",)
 
 
