@@ -64,13 +64,18 @@ def cache_dir(path=None) -> pathlib.Path:
 def chain_key(chain: Chain) -> str:
     """A hex digest of everything that determines the chain's kinematics: the static
     structure (joint kinds, parents, limited flags, end-effector and point rows) and the
-    values of its arrays (transforms, limits, base, tools, points). Names do not enter."""
+    values of its arrays (transforms, limits, base, tools, points; mimic couplings where the
+    chain has any). Names do not enter."""
     if not isinstance(chain, Chain):
         raise ValueError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
     h = hashlib.sha256()
     h.update(repr((chain.kinds, chain.parents, chain.limited, chain.ee_rows,
                    chain.point_rows)).encode())
-    for name in ("pre", "post", "lower", "upper", "base", "tools", "points"):
+    if chain.has_mimic:  # mimic couplings change the kinematics (absent: the old key)
+        h.update(repr(chain.mimic_rows).encode())
+    names = ("pre", "post", "lower", "upper", "base", "tools", "points") + (
+        ("mimic_multiplier", "mimic_offset") if chain.has_mimic else ())
+    for name in names:
         a = np.ascontiguousarray(np.asarray(getattr(chain, name), dtype=np.float64))
         h.update(name.encode())
         h.update(repr(a.shape).encode())

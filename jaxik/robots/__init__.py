@@ -23,7 +23,10 @@ from ..chain import Chain
 from ..dh import ANGLE_UNITS, LENGTH_UNITS, dh_joint_specs
 from ..joints import FIXED, REVOLUTE, JointSpec, nearest_first
 
-__all__ = ["load_robot", "robot_names", "robot_info", "posture"]
+from .example_data import example_robot_names, example_robot_urdf
+
+__all__ = ["load_robot", "robot_names", "robot_info", "posture", "example_robot_urdf",
+           "example_robot_names"]
 
 _ALIASES = {
     "puma560": "puma", "puma_560": "puma", "pa-10": "pa10", "pa_10": "pa10",
