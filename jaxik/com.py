@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .chain import Chain
-from .kinematics import check_q, link_poses_lane
+from .kinematics import check_q, link_frames_lane
 
 __all__ = ["center_of_mass", "com_jacobian", "com_lane", "total_mass"]
 
@@ -46,14 +46,19 @@ def total_mass(chain: Chain):
 def com_lane(chain: Chain, q):
     """Centre of mass ``(3,)`` in the world frame for one configuration ``q (dof,)`` (no
     batch axes, no input checks)."""
-    L = link_poses_lane(chain, q)
-    base = jnp.asarray(chain.base).astype(q.dtype)
-    frames = jnp.concatenate([base[None], L], axis=0)       # row -1 is index 0
-    F = frames[np.asarray(chain.body_rows, np.int32) + 1]   # (n_bodies, 4, 4)
     c = jnp.asarray(chain.coms).astype(q.dtype)
     m = jnp.asarray(chain.masses).astype(q.dtype)
-    pw = jnp.sum(F[:, :3, :3] * c[:, None, :], axis=-1) + F[:, :3, 3]
-    return jnp.sum(m[:, None] * pw, axis=0) / jnp.sum(m)
+    # bodies grouped by row (static): per row the mass and the first moment m c in its frame,
+    # then one rotation per row instead of one per body
+    rows = sorted(set(chain.body_rows))
+    S = np.asarray([[rb == r for rb in chain.body_rows] for r in rows], np.float64)
+    m_r = jnp.asarray(S, q.dtype) @ m                      # (n_rows_with_bodies,)
+    mc_r = jnp.asarray(S, q.dtype) @ (m[:, None] * c)      # (n_rows_with_bodies, 3)
+    moment = jnp.zeros(3, q.dtype)
+    for k, (R, p) in enumerate(link_frames_lane(chain, q, rows)):
+        moment = moment + R[:, 0] * mc_r[k, 0] + R[:, 1] * mc_r[k, 1] + R[:, 2] * mc_r[k, 2] \
+            + m_r[k] * p
+    return moment / jnp.sum(m)
 
 
 def _map(fn, q):

@@ -26,6 +26,7 @@ __all__ = [
     "ee_pose_lane",
     "jacobian_lane",
     "link_poses_lane",
+    "link_frames_lane",
     "fk",
     "ee_poses",
     "link_poses",
@@ -177,11 +178,19 @@ def jacobian_lane(chain: Chain, q, ee: int = 0):
     return J, _to_matrix(Tl)
 
 
+def link_frames_lane(chain: Chain, q, rows=None):
+    """World ``(R (3, 3), p (3,))`` of the child link frame of each row in ``rows`` (default
+    all; ``-1``: the base frame) for one configuration ``q (dof,)``, as a list (no batch axes,
+    no input checks). Only the rows asked for and their ancestors are computed."""
+    _, M, post, base = _joint_frames(chain, q)
+    rows = range(chain.n_rows) if rows is None else rows
+    return [_const(base) if i < 0 else _compose(M[i], _const(post[i])) for i in rows]
+
+
 def link_poses_lane(chain: Chain, q):
     """World poses ``(n_rows, 4, 4)`` of every row's child link frame for one configuration
     ``q (dof,)`` (no batch axes, no input checks)."""
-    _, M, post, _ = _joint_frames(chain, q)
-    Ts = [_compose(M[i], _const(post[i])) for i in range(chain.n_rows)]
+    Ts = link_frames_lane(chain, q)
     return _to_matrix((jnp.stack([R for R, _ in Ts]), jnp.stack([p for _, p in Ts])))
 
 
