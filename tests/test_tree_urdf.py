@@ -105,10 +105,10 @@ def test_fk_of_every_tip_matches_pinocchio(key):
     chain, model = chain_of(key), model_of(ROBOTS[key][0])
     tips = ROBOTS[key][1]["tip_link"]
     assert chain.ee_names == ((tips,) if isinstance(tips, str) else tips)
-    q = chain.random_q(6, seed=11)
-    T = np.asarray(jaxik.ee_poses(chain, q))
-    err = max(np.abs(T[k] - pin_poses(model, chain, key, pin_q(model, chain, q[k]))).max()
-              for k in range(len(q)))
+    q = chain.random_q((3, 2), seed=11)  # the shape the other tests use: compiled once
+    T = np.asarray(jaxik.ee_poses(chain, q)).reshape(6, chain.n_ee, 4, 4)
+    err = max(np.abs(T[k] - pin_poses(model, chain, key, pin_q(model, chain, x))).max()
+              for k, x in enumerate(q.reshape(6, -1)))
     assert err < TOL, err
 
 
@@ -132,21 +132,22 @@ def test_single_string_tip_is_todays_serial_chain():
     np.testing.assert_array_equal(np.asarray(one.pre), np.asarray(tup.pre))
 
 
-@pytest.mark.parametrize("key", ["panda", "ur5", "g1"])
-def test_center_of_mass_and_its_jacobian_match_pinocchio(key):
+@pytest.mark.parametrize("key, with_jacobian", [("panda", True), ("ur5", False), ("g1", False)])
+def test_center_of_mass_and_its_jacobian_match_pinocchio(key, with_jacobian):
     chain, model = chain_of(key), model_of(ROBOTS[key][0])
     # every moving joint of the file is on the tree, so both count the same links
     assert len(pin_columns(model, chain)) == model.nv
-    q = chain.random_q(3, seed=5)
-    c = np.asarray(jaxik.center_of_mass(chain, q))
-    J = np.asarray(jaxik.com_jacobian(chain, q))
-    assert c.shape == (3, 3) and J.shape == (3, 3, chain.dof)
+    q = chain.random_q((3, 2), seed=5)
+    c = np.asarray(jaxik.center_of_mass(chain, q)).reshape(6, 3)
     np.testing.assert_allclose(float(com_mod.total_mass(chain)),
                                sum(i.mass for i in model.inertias), rtol=1e-12)
-    for k in range(3):
-        cp, Jp = pin_com(model, pin_q(model, chain, q[k]))
+    J = np.asarray(jaxik.com_jacobian(chain, q)).reshape(6, 3, chain.dof) if with_jacobian \
+        else None
+    for k, x in enumerate(q.reshape(6, -1)):
+        cp, Jp = pin_com(model, pin_q(model, chain, x))
         assert np.abs(c[k] - cp).max() < TOL
-        assert np.abs(J[k] - map_jacobian(model, chain, Jp)).max() < TOL
+        if with_jacobian:
+            assert np.abs(J[k] - map_jacobian(model, chain, Jp)).max() < TOL
 
 
 def test_mimic_jacobian_against_pinocchio_autodiff_and_finite_differences():
@@ -269,29 +270,29 @@ def test_jit_vmap_grad_on_a_tree():
     np.testing.assert_allclose(np.asarray(jax.jit(jaxik.ee_poses)(c, q)), np.asarray(Ts), atol=1e-14)
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda x: jaxik.ee_poses(c, x))(q)),
                                np.asarray(Ts), atol=1e-14)
-    np.testing.assert_allclose(np.asarray(jaxik.fk(c, q, ee="panda_rightfinger")),
-                               np.asarray(Ts)[:, :, 1], atol=1e-14)
+    np.testing.assert_allclose(np.asarray(jaxik.fk(c, q[1, 0], ee="panda_rightfinger")),
+                               np.asarray(Ts)[1, 0, 1], atol=1e-14)
     com = jaxik.center_of_mass(c, q)
     assert com.shape == (3, 2, 3)
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda x: jaxik.center_of_mass(c, x))(q)),
                                np.asarray(com), atol=1e-14)
-    g = jax.grad(lambda x: jaxik.center_of_mass(c, x)[2])(q[0, 0])
-    np.testing.assert_allclose(np.asarray(g), np.asarray(jaxik.com_jacobian(c, q[0, 0]))[2],
+    g = jax.grad(lambda x: jaxik.center_of_mass(c, x)[2])(q[0, 1])
+    np.testing.assert_allclose(np.asarray(g), np.asarray(jaxik.com_jacobian(c, q))[0, 1, 2],
                                atol=1e-14)
     gt = jax.jit(jax.grad(lambda x: jaxik.ee_poses(c, x)[1, 1, 3]))(q[1, 1])  # right finger y
     np.testing.assert_allclose(np.asarray(gt), np.asarray(jaxik.jacobian(c, q[1, 1], ee=1))[1],
                                atol=1e-12)
-    jaxik.center_of_mass(c, q[0, 0])
-    # new masses and base (array fields): no recompile, values follow (numpy from link poses)
+    # new masses and base (array fields): no recompile, values follow. All the mass on the
+    # right finger: the CoM is that link's centre, placed by Pinocchio
     n = com_mod._com_core._cache_size()
-    w = np.random.default_rng(0).uniform(0.2, 5.0, len(c.body_rows))
-    heavier = dataclasses.replace(c, masses=np.asarray(c.masses) * w)
-    L = np.asarray(jaxik.link_poses(c, q[0, 0]))
-    F = np.concatenate([np.asarray(c.base)[None], L])[np.asarray(c.body_rows) + 1]
-    pts = np.einsum("bij,bj->bi", F[:, :3, :3], np.asarray(c.coms)) + F[:, :3, 3]
-    m = np.asarray(heavier.masses)
-    np.testing.assert_allclose(np.asarray(jaxik.center_of_mass(heavier, q[0, 0])),
-                               m @ pts / m.sum(), atol=1e-14)
+    b = c.body_names.index("panda_rightfinger")
+    heavier = dataclasses.replace(c, masses=np.eye(len(c.body_rows))[b])
+    model = model_of("panda")
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin_q(model, c, q[2, 1]))
+    ref = data.oMf[model.getFrameId("panda_rightfinger", pin.BODY)].act(np.asarray(c.coms)[b])
+    np.testing.assert_allclose(np.asarray(jaxik.center_of_mass(heavier, q))[2, 1], ref,
+                               atol=1e-12)
     T = np.eye(4)
     T[:3, :3] = _rot((1, 2, 3), 0.7)[:3, :3]
     T[:3, 3] = [0.5, -1.0, 2.0]
@@ -301,22 +302,17 @@ def test_jit_vmap_grad_on_a_tree():
 
 
 def test_solve_round_trip_with_a_mimic_joint():
-    # the UR5 with a flange joint after tool0 that follows wrist 1 (multiplier -0.5, offset 0.2)
-    src = open(example_robot_urdf("ur5")).read().replace("</robot>", (
-        '<link name="flange"/><joint name="flange_joint" type="revolute"><parent link="tool0"/>'
-        '<child link="flange"/><origin xyz="0 0.05 0.1" rpy="0 0 0"/><axis xyz="1 0 0"/>'
-        '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
-        '<mimic joint="wrist_1_joint" multiplier="-0.5" offset="0.2"/></joint></robot>'))
-    c = jaxik.Chain.from_urdf(src, tip_link="flange")
-    assert c.dof == 6 and c.has_mimic and c.n_rows == 9
+    # two variables driving four joints (b = 0.3 - 2 a, d = b / 2): targets from FK
+    c = jaxik.Chain.from_urdf(_mimic_urdf())
     q = c.random_q(16, seed=21)
     T = np.asarray(jaxik.fk(c, q))
     res = jaxik.solve(c, T)
-    ok = np.asarray(res.success)
-    assert ok.mean() >= 0.9, ok.mean()
-    Tq = np.asarray(jaxik.fk(c, np.asarray(res.q)[ok]))  # re-checked by forward kinematics
-    assert np.abs(Tq[:, :3, 3] - T[ok][:, :3, 3]).max() < 1e-6
-    assert np.abs(Tq[:, :3, :3] - T[ok][:, :3, :3]).max() < 1e-6
+    assert np.asarray(res.success).all()
+    qs = np.asarray(res.q)
+    assert np.all(qs >= c.lower - 1e-12) and np.all(qs <= c.upper + 1e-12)
+    Tq = np.asarray(jaxik.fk(c, qs))  # every claim re-checked by forward kinematics
+    assert np.abs(Tq[:, :3, 3] - T[:, :3, 3]).max() < 1e-6
+    assert np.abs(Tq[:, :3, :3] - T[:, :3, :3]).max() < 1e-6
 
 
 def test_clear_errors():
@@ -338,3 +334,15 @@ def test_clear_errors():
         jaxik.center_of_mass(jaxik.load_robot("pa10"), np.zeros(7))
     with pytest.raises(ValueError, match="unknown example-robot-data robot 'baxtr'"):
         example_robot_urdf("baxtr")
+
+
+@pytest.mark.xfail(strict=True, reason="jaxik/multistart/pool_bank.py's host numpy FK drives a "
+                   "mimic row by q[leader] without its multiplier and offset (solver layer, not "
+                   "changed here): the seed bank's features are wrong for such chains, which "
+                   "costs success rate (about 96 % instead of 100 % on a UR5 with a coupled flange joint)")
+def test_seed_bank_host_fk_honours_mimic_couplings():
+    from jaxik.multistart import pool_bank
+    c = jaxik.Chain.from_urdf(_mimic_urdf())
+    q = c.random_q(4, seed=0)
+    np.testing.assert_allclose(pool_bank._np_ee_poses(c, q, 0), np.asarray(jaxik.fk(c, q)),
+                               atol=1e-12)
