@@ -266,22 +266,22 @@ def test_locked_joints_make_a_reduced_model():
 def test_jit_vmap_grad_on_a_tree():
     c = chain_of("panda")  # two tips and a mimic finger
     q = c.random_q((3, 2), seed=3)
-    Ts = jaxik.ee_poses(c, q)
-    np.testing.assert_allclose(np.asarray(jax.jit(jaxik.ee_poses)(c, q)), np.asarray(Ts), atol=1e-14)
-    np.testing.assert_allclose(np.asarray(jax.vmap(lambda x: jaxik.ee_poses(c, x))(q)),
-                               np.asarray(Ts), atol=1e-14)
+    Ts = np.asarray(jaxik.ee_poses(c, q))
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(lambda x: jaxik.ee_poses(c, x)))(q)),
+                               Ts, atol=1e-14)
     np.testing.assert_allclose(np.asarray(jaxik.fk(c, q[1, 0], ee="panda_rightfinger")),
-                               np.asarray(Ts)[1, 0, 1], atol=1e-14)
+                               Ts[1, 0, 1], atol=1e-14)
     com = jaxik.center_of_mass(c, q)
     assert com.shape == (3, 2, 3)
-    np.testing.assert_allclose(np.asarray(jax.vmap(lambda x: jaxik.center_of_mass(c, x))(q)),
-                               np.asarray(com), atol=1e-14)
-    g = jax.grad(lambda x: jaxik.center_of_mass(c, x)[2])(q[0, 1])
-    np.testing.assert_allclose(np.asarray(g), np.asarray(jaxik.com_jacobian(c, q))[0, 1, 2],
-                               atol=1e-14)
-    gt = jax.jit(jax.grad(lambda x: jaxik.ee_poses(c, x)[1, 1, 3]))(q[1, 1])  # right finger y
-    np.testing.assert_allclose(np.asarray(gt), np.asarray(jaxik.jacobian(c, q[1, 1], ee=1))[1],
-                               atol=1e-12)
+    # jit of vmap of grad: the CoM's height and the right finger's y, against the Jacobians
+    qf = q.reshape(6, c.dof)
+    g = jax.jit(jax.vmap(jax.grad(lambda x: jaxik.center_of_mass(c, x)[2])))(qf)
+    np.testing.assert_allclose(np.asarray(g).reshape(3, 2, -1),
+                               np.asarray(jaxik.com_jacobian(c, q))[:, :, 2], atol=1e-14)
+    gt = np.asarray(jax.jit(jax.vmap(jax.grad(lambda x: jaxik.ee_poses(c, x)[1, 1, 3])))(qf))
+    for k in range(6):
+        np.testing.assert_allclose(gt[k], np.asarray(jaxik.jacobian(c, qf[k], ee=1))[1],
+                                   atol=1e-12)
     # new masses and base (array fields): no recompile, values follow. All the mass on the
     # right finger: the CoM is that link's centre, placed by Pinocchio
     n = com_mod._com_core._cache_size()
