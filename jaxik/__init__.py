@@ -1,6 +1,7 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import analytic, cache, control, distributed, kdtree, metrics, multistart, rotations, stream
+from . import (analytic, cache, control, distributed, kdtree, metrics, multistart, reach,
+               rotations, stream)
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
@@ -37,6 +38,7 @@ __all__ = [
     "solution_jacobian",
     "distributed",
     "stream",
+    "reach",
     "solve_sharded",
     "solve_batch_on_devices",
     "solve_stream",
