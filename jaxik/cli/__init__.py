@@ -1,9 +1,9 @@
 """The ``jaxik`` command line: ``jaxik robots``, ``jaxik fk``, ``jaxik solve``, ``jaxik track``,
-``jaxik generate``.
+``jaxik generate``, ``jaxik reach``, ``jaxik place``.
 
 ``main`` is the console-script entry point (``jaxik = "jaxik.cli:main"``); ``python -m
 jaxik.cli`` runs it too. The subcommands live in :mod:`jaxik.cli.solve` (batch IK),
-:mod:`jaxik.cli.control` (trajectories),
+:mod:`jaxik.cli.control` (trajectories), :mod:`jaxik.cli.reach` (maps, base placement),
 :mod:`jaxik.cli.targets` (target file layouts) and :mod:`jaxik.cli.model` (``--robot`` /
 ``--urdf``).
 
@@ -30,12 +30,13 @@ from ..cache import enable_compilation_cache
 from .model import add_model_args, load_model
 from .solve import add_solve_parser
 from .control import add_control_parsers
+from .reach import add_reach_parsers
 from .usage import Parser, flag_message
 
 __all__ = ["main", "build_parser"]
 
 #: the commands that compile solver programs (and so use the persistent compilation cache)
-_COMPILING = ("solve", "track", "generate")
+_COMPILING = ("solve", "track", "generate", "reach", "place")
 
 
 def _cmd_robots(args) -> int:
@@ -117,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=_cmd_fk, parser=f, flags={"q": "--q", "ee": "--ee"})
     add_solve_parser(sub)
     add_control_parsers(sub)
+    add_reach_parsers(sub)
     return p
 
 
