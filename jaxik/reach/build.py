@@ -137,7 +137,7 @@ def _read_result(path: str, chain: Chain, n: int):
 def reachability_map(chain: Chain, resolution=0.05, directions=50, rolls=1, bounds=None, *,
                      seed: int = 0, strategy: str = DEFAULT_STRATEGY, work_dir=None,
                      resume: bool = False, chunk_size: int = MAP_CHUNK, progress=False,
-                     workers: int | None = None) -> ReachabilityMap:
+                     workers: int | None = None, devices=None) -> ReachabilityMap:
     """Build the :class:`ReachabilityMap` of ``chain`` (its end-effector 0).
 
     ``resolution``: voxel edge (m, > 0). ``directions``: approach directions per voxel
@@ -153,7 +153,9 @@ def reachability_map(chain: Chain, resolution=0.05, directions=50, rolls=1, boun
     default a temporary folder, removed at the end); with ``resume=True`` an interrupted
     build in ``work_dir`` continues with the chunks not yet written (refused, naming what
     differs, when the settings changed). ``progress``: True prints the stream's progress
-    line, a callable receives its dict after every chunk. ``workers``: solver threads.
+    line, a callable receives its dict after every chunk. ``workers``: solver threads;
+    ``devices``: ``jax.Device`` s to run the pieces on at once (:func:`jaxik.solve_batch`);
+    neither changes the map, so a build may be resumed with others.
 
     Every pose the solve claims is re-checked (:func:`recheck`); a claim the re-check refuses
     is counted in ``false_claims`` and left unreachable.
@@ -190,8 +192,10 @@ def reachability_map(chain: Chain, resolution=0.05, directions=50, rolls=1, boun
         targets = os.path.join(folder, POSES_FILE)
         out = os.path.join(folder, RESULT_FILE)
         _write_poses(targets, poses)
+        extra = {} if devices is None else dict(devices=devices)
         solve_stream(chain, targets, out, chunk_size=chunk_size, resume=resume,
-                     progress=progress, seeds=strategy, seed=int(seed), workers=workers)
+                     progress=progress, seeds=strategy, seed=int(seed), workers=workers,
+                     **extra)
         return _read_result(out, chain, len(poses))
 
     if work_dir is None:
