@@ -69,8 +69,12 @@ def ground_truth(chain, T, block: int = 50000) -> np.ndarray:
         if not qs:
             continue
         Q, owner = np.concatenate(qs), np.concatenate(owner)
-        chk = benchkit.recheck(chain, Q, T[owner])
-        out[owner[chk["passes"]]] = True
+        n = len(Q)
+        pad = -n % (1 << 16)     # a few shapes, not one compiled re-check per block
+        Q = np.concatenate([Q, np.zeros((pad, Q.shape[1]))])
+        Tq = np.concatenate([T[owner], np.broadcast_to(np.eye(4), (pad, 4, 4))])
+        chk = benchkit.recheck(chain, Q, Tq)
+        out[owner[chk["passes"][:n]]] = True
     return out
 
 

@@ -17,7 +17,10 @@ from jaxik.reach.placement import floor_pose
 
 from reference import dh_fk, load
 
-ROBOT, RES, DIRS, STRATEGY, CHUNK = "puma", 0.3, 6, "restart:8", 512
+ROBOT, RES, DIRS, STRATEGY = "puma", 0.3, 6, "restart:8"
+#: the map, the placement (8 tasks) and docs/reach.md run the same two compiled programs
+#: (the session's persistent compilation cache serves them to the page): the map's
+#: 1,830 poses in two pieces of 915, the resumed build in two chunks of 915 on one worker
 
 
 def _dh_reach_bound(name):
@@ -34,19 +37,20 @@ def chain():
 @pytest.fixture(scope="module")
 def built(chain, tmp_path_factory):
     """(uninterrupted map, map of a build interrupted after its first chunk and resumed)."""
-    full = reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY, chunk_size=CHUNK)
+    full = reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY)
     work = tmp_path_factory.mktemp("reach-work")
+    half = -(-full.n_poses // 2)
 
     def stop_after_first(info):
         if info["chunks_done"] == 1:
             raise KeyboardInterrupt
     with pytest.raises(KeyboardInterrupt):
-        reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY, chunk_size=CHUNK,
-                               work_dir=work, progress=stop_after_first)
+        reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY, chunk_size=half,
+                               work_dir=work, progress=stop_after_first, workers=1)
     assert len(jaxik.stream.part_paths(work / reach.build.RESULT_FILE)) == 1
     seen = []
-    again = reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY, chunk_size=CHUNK,
-                                   work_dir=work, resume=True, progress=seen.append)
+    again = reach.reachability_map(chain, RES, DIRS, strategy=STRATEGY, chunk_size=half,
+                                   work_dir=work, resume=True, progress=seen.append, workers=1)
     assert seen and seen[-1]["done"] == full.n_poses
     return full, again
 
@@ -189,7 +193,7 @@ def test_inverse_composes_to_identity(rmap):
 
 def test_base_placement_confirms_its_successes(rmap, chain):
     true_base = floor_pose(1.2, -0.4, 0.7, floor_z=0.1)
-    q = chain.random_q(12, seed=5)
+    q = chain.random_q(8, seed=5)
     tasks = np.array([true_base @ dh_fk(ROBOT, qi) for qi in q])
     bp = reach.base_placement(rmap, tasks, floor_z=0.1, candidates=3, seeds=STRATEGY)
     assert bp.candidates.shape == (3, 5) and np.all(np.diff(bp.candidates[:, 3]) <= 0)
@@ -219,19 +223,19 @@ def test_plots_write_pngs(rmap, chain, tmp_path):
 def test_reach_and_place_commands(tmp_path, capsys, rmap, chain):
     out = tmp_path / "puma.npz"
     args = ["reach", "--robot", ROBOT, "--resolution", str(RES), "--directions", str(DIRS),
-            "--seeds", STRATEGY, "--chunk", str(CHUNK), "--quiet", "--out", str(out)]
+            "--seeds", STRATEGY, "--quiet", "--out", str(out)]
     assert main(args) == 0
     assert "FK re-check refused 0" in capsys.readouterr().out
     m = reach.load(out)
     np.testing.assert_array_equal(m.reachable, rmap.reachable)
     assert not (tmp_path / "puma.npz.work").exists()
     tasks = np.asarray(jaxik.fk(chain.with_base(floor_pose(0.5, 0.2, -1.0)),
-                                chain.random_q(12, seed=2)))
+                                chain.random_q(8, seed=2)))
     np.savez(tmp_path / "grasps.npz", T=tasks)
     assert main(["place", "--map", str(out), "--tasks", str(tmp_path / "grasps.npz"),
                  "--candidates", "2", "--seeds", STRATEGY, "--json", "--out", str(tmp_path / "pl.npz")]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["tasks"] == 12 and 0 <= s["solved"] <= 12 and len(s["candidates"]) == 2
+    assert s["tasks"] == 8 and 0 <= s["solved"] <= 8 and len(s["candidates"]) == 2
     assert np.load(tmp_path / "pl.npz")["success"].sum() == s["solved"]
 
 

@@ -8,10 +8,10 @@ resumable from its manifest), then every claimed solution re-checked by forward 
 (:func:`recheck`) before it counts as reachable.
 
 Unreachable poses are the expensive part: a target that fails runs every trial of its
-strategy. :data:`DEFAULT_STRATEGY` is ``"restart:16"``: on UR5 samples of the 0.05 m x 50
-map it ran about 7x faster than the solver's default ``"restart:128"`` (13,400 against 1,800
-poses/s on two cores) and reached 0.11 % fewer of the poses; ``benchmarks/bench_reach.py``
-measures the trade against an analytic ground truth (docs/reach.md).
+strategy. :data:`DEFAULT_STRATEGY` is ``"restart:16"``: on 10,000 poses of the UR5's
+0.05 m x 50 map it ran 7-10 times faster than the solver's default ``"restart:128"`` and
+missed 0.23 % of the poses EAIK's analytic IK reaches (``restart:128``: none, ``restart:32``:
+0.02 %); ``benchmarks/bench_reach.py`` measures the trade, docs/reach.md has the table.
 """
 
 from __future__ import annotations
@@ -65,6 +65,17 @@ def _rotation_angle(Ra, Rb) -> np.ndarray:
     return np.arctan2(np.linalg.norm(v, axis=-1) / 2.0, c)
 
 
+def _padded(chain: Chain, q) -> np.ndarray:
+    """``q (n, dof)`` padded with mid-range rows to a power of two (at least 64) rows, so the
+    FK and Jacobian calls compile for a few shapes, not for every count."""
+    n = len(q)
+    b = 64
+    while b < n:
+        b *= 2
+    return np.concatenate([q, np.broadcast_to(np.asarray(chain.midrange(), np.float64),
+                                              (b - n, q.shape[1]))])
+
+
 def recheck(chain: Chain, q, T_target, tol=None) -> np.ndarray:
     """Whether each ``q (N, dof)`` reaches ``T_target (N, 4, 4)``, judged afresh: finite,
     every limited joint within its limits, and jaxik's FK within ``tol`` (default
@@ -83,7 +94,7 @@ def recheck(chain: Chain, q, T_target, tol=None) -> np.ndarray:
         sel = np.nonzero(ok[a:b])[0] + a
         if not len(sel):
             continue
-        T = np.asarray(fk(chain, q[sel]), np.float64)
+        T = np.asarray(fk(chain, _padded(chain, q[sel])), np.float64)[:len(sel)]
         dist = np.linalg.norm(T[:, :3, 3] - T_target[sel, :3, 3], axis=1)
         ang = _rotation_angle(T[:, :3, :3], T_target[sel, :3, :3])
         out[sel] = (dist <= pos_tol) & (ang <= rot_tol)
@@ -94,9 +105,10 @@ def _manipulability(chain: Chain, q) -> np.ndarray:
     """Yoshikawa's ``sqrt(det(J J^T))`` of each ``q (N, dof)`` (geometric Jacobian)."""
     out = np.zeros(len(q))
     for a in range(0, len(q), _BLOCK):
-        J = np.asarray(jacobian(chain, q[a:a + _BLOCK]), np.float64)
+        n = min(_BLOCK, len(q) - a)
+        J = np.asarray(jacobian(chain, _padded(chain, q[a:a + n])), np.float64)[:n]
         d = np.linalg.det(np.einsum("nij,nkj->nik", J, J))
-        out[a:a + len(J)] = np.sqrt(np.maximum(d, 0.0))
+        out[a:a + n] = np.sqrt(np.maximum(d, 0.0))
     return out
 
 
