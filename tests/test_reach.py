@@ -121,7 +121,7 @@ def test_map_index_and_every_reachable_pose_verified(rmap, chain):
     assert np.array_equal(rmap.voxel, np.repeat(np.arange(rmap.n_voxels), S))
     P = rmap.poses
     np.testing.assert_array_equal(P[:, :3, 3], rmap.centers[rmap.voxel])
-    for v in range(0, rmap.n_voxels, 7):
+    for v in range(rmap.n_voxels):
         assert rmap.index[v] == pytest.approx(100 * np.mean(rmap.reachable[rmap.voxel == v]))
     assert 5 < 100 * rmap.reachable.mean() < 60 and rmap.false_claims == 0
     ok = np.nonzero(rmap.reachable)[0]
@@ -178,6 +178,15 @@ def test_h5_in_reuleaux_layout(rmap, tmp_path):
     np.testing.assert_array_equal(poses[:, :3], P[:, :3, 3])
     np.testing.assert_allclose(Rotation.from_quat(poses[:, 3:]).as_matrix(), P[:, :3, :3],
                                atol=1e-12)                     # scipy: x, y, z, w
+
+
+def test_h5_without_h5py_says_how_to_install(rmap, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "h5py", None)             # import h5py now fails
+    with pytest.raises(ImportError, match=r"pip install 'jaxik\[reach\]'"):
+        rmap.to_h5(tmp_path / "m.h5")
+    assert not (tmp_path / "m.h5").exists()
 
 
 def test_inverse_composes_to_identity(rmap):
