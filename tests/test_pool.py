@@ -277,8 +277,10 @@ def test_restart_runs_any_config_with_the_drivers_trials(puma):
     ``restart:K`` runs any config's trials. (A config that converges quadratically: with a
     linearly converging one the last bits of separately compiled programs can move a
     borderline success by an iteration.)"""
-    T = _targets(puma, 12, 141)
-    q0 = np.broadcast_to(puma.midrange(), (12, puma.dof))
+    qt = puma.random_q((12,), 141)
+    T = np.array(jaxik.fk(puma, qt))
+    # starts near the targets' own configurations (most trials converge), some out of range
+    q0 = qt + 0.4 * np.random.default_rng(141).standard_normal(qt.shape)
     key = "DLS(ADF)-VJM(TM)-ReOrVe(IDTY)-MNI40-STRICT"
     for cfg in (key, jaxik.DEFAULT_CONFIG):
         # the default config too: its one start under "single" is trial 0 of its restarts
@@ -290,7 +292,7 @@ def test_restart_runs_any_config_with_the_drivers_trials(puma):
         # solved targets: the same solution (a failed one may wander for 40 iterations,
         # where the last bits of two programs are carried anywhere)
         won = np.asarray(single.success)
-        assert won.sum() >= 4
+        assert won.sum() >= 6
         np.testing.assert_allclose(np.asarray(pooled.q)[won], np.asarray(single.q)[won],
                                    atol=1e-9)
     many = jaxik.solve(puma, T, q0=q0, config=key, seeds="restart:8")

@@ -336,10 +336,6 @@ def test_clear_errors():
         example_robot_urdf("baxtr")
 
 
-@pytest.mark.xfail(strict=True, reason="jaxik/multistart/pool_bank.py's host numpy FK drives a "
-                   "mimic row by q[leader] without its multiplier and offset (solver layer, not "
-                   "changed here): the seed bank's features are wrong for such chains, which "
-                   "costs success rate (about 96 % instead of 100 % on a UR5 with a coupled flange joint)")
 def test_seed_bank_host_fk_honours_mimic_couplings():
     from jaxik.multistart import pool_bank
     c = jaxik.Chain.from_urdf(_mimic_urdf())

@@ -52,17 +52,28 @@ def _np_ee_poses(chain: Chain, q, ee: int):
     B = q.shape[0]
     frames = []
     qi = chain.q_index
+    if chain.has_mimic:
+        mult = np.asarray(chain.mimic_multiplier, np.float64)
+        off = np.asarray(chain.mimic_offset, np.float64)
+
+    def value(i):
+        """The joint value of row ``i``: its variable, or (a mimic row) its leader's through
+        the coupling, as :mod:`jaxik.kinematics` drives it."""
+        v = q[:, qi[i]]
+        return v * mult[i] + off[i] if chain.is_mimic(i) else v
+
     for i, (kind, parent) in enumerate(zip(chain.kinds, chain.parents)):
         A = np.broadcast_to(base @ pre[i], (B, 4, 4)) if parent < 0 else \
             frames[parent] @ (post[parent] @ pre[i])
         if kind == REVOLUTE:
-            c, s = np.cos(q[:, qi[i]]), np.sin(q[:, qi[i]])
+            v = value(i)
+            c, s = np.cos(v), np.sin(v)
             M = np.array(A)
             M[:, :, 0] = c[:, None] * A[:, :, 0] + s[:, None] * A[:, :, 1]
             M[:, :, 1] = c[:, None] * A[:, :, 1] - s[:, None] * A[:, :, 0]
         elif kind == PRISMATIC:
             M = np.array(A)
-            M[:, :, 3] = A[:, :, 3] + q[:, qi[i], None] * A[:, :, 2]
+            M[:, :, 3] = A[:, :, 3] + value(i)[:, None] * A[:, :, 2]
         else:
             M = A
         frames.append(M)
