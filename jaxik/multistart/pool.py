@@ -49,7 +49,7 @@ from ..chain import Chain
 from ..compile_options import jit
 from ..memo import count_trace
 from ..solvers.config import SolverConfig
-from ..solvers.driver import init_lane, lane_result, run_lane
+from ..solvers.driver import init_lane, lane_result, run_lane, start_point
 from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
 from .pool_bank import BANK_SIZE, bank_starts, make_bank, start_range
@@ -225,7 +225,9 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         # lane without work (or with a trial that can no longer win) stops
         return dict(s, lanes=L._replace(done=L.done | (free & ~take)),
                     Tl=jnp.where(take[:, None, None], Ts[gt], s["Tl"]), fresh=take,
-                    qs=jnp.where(take[:, None], trial_starts(gt, trial), s["qs"]),
+                    qs=jnp.where(take[:, None], jax.vmap(
+                        lambda q: start_point(chain, cfg, q, dtype))(trial_starts(gt, trial)),
+                        s["qs"]),
                     tid=tid, trial=trial,
                     order=order, R=R, items=items, head=head, base=base, copies=copies,
                     closed=closed, win=win, out_q=out_q, out_m=out_m, out_bt=out_bt,

@@ -32,12 +32,13 @@ def empty_lanes(chain, cfg, P: int, dtype) -> LaneState:
     return lanes._replace(done=jnp.ones((P,), bool))
 
 
-def run_round(chain, cfg, lanes: LaneState, T, fresh, q_start) -> LaneState:
+def run_round(chain, cfg, lanes: LaneState, T, fresh, x_start) -> LaneState:
     """:data:`ROUND_ITERS` iterations of every lane (targets ``T`` (P, 4, 4)); lanes with
-    ``fresh`` (P,) start a new trial at ``q_start`` (P, dof) on the round's first iteration."""
-    step = jax.vmap(lambda t, s, f, q: step_lane(chain, cfg, t, s, (f, q)))
+    ``fresh`` (P,) start a new trial at ``x_start`` (P, dof; the driver's
+    :func:`~jaxik.solvers.driver.start_point` of its start) on the round's first iteration."""
+    step = jax.vmap(lambda t, s, f, x: step_lane(chain, cfg, t, s, (f, x)))
 
     def body(i, L):
-        return step(T, L, fresh & (i == 0), q_start)
+        return step(T, L, fresh & (i == 0), x_start)
 
     return jax.lax.fori_loop(0, ROUND_ITERS, body, lanes)

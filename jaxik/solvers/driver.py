@@ -32,7 +32,7 @@ from .problem import Problem
 from .residual import pose_criterion, pose_errors
 from .result import IKResult, Status
 
-__all__ = ["IKResult", "LaneState", "Status", "init_lane", "step_lane", "run_lane",
+__all__ = ["IKResult", "LaneState", "Status", "init_lane", "start_point", "step_lane", "run_lane",
            "finalize_lane", "lane_result", "solve_lane"]
 
 
@@ -41,13 +41,13 @@ class LaneState(NamedTuple):
     q: Any           # actual joints (n,)
     e: Any           # residual (m,)
     J: Any           # error Jacobian w.r.t. x (m, n)
-    a: Any           # joint-map multipliers (n,)
+    a: Any           # joint-map multipliers (n,; empty unless objectives or GWPI read them)
     T: Any           # end-effector pose (4, 4)
     J6: Any          # geometric Jacobian (6, n)
     merit: Any       # |e|^2 (+ penalties for the optimisation-based methods)
     ok: Any          # success criterion holds at this state
     lam: Any         # current damping factor
-    gprev: Any       # GWPI: previous |a dg/dq| (n,)
+    gprev: Any       # GWPI: previous |a dg/dq| (n,; empty without GWPI)
     opt: Any         # optax state (or ())
     it: Any          # iterations done (int32)
     done: Any
@@ -86,6 +86,9 @@ def _fresh(P: Problem, valid, x0, ev) -> LaneState:
     q, a, e, J, T, J6, merit, ok, inr = ev
     if not P.keeps_pose:  # only objectives look at the pose and geometric Jacobian
         T, J6 = jnp.zeros((0,), dtype), jnp.zeros((0,), dtype)
+    if not P.keeps_a:
+        a = jnp.zeros((0,), dtype)
+    gprev = jnp.zeros((q.shape[0] if P.keeps_gprev else 0,), dtype)
     opt = P.tx.init(x0) if P.tx is not None else ()
     feas = inr | (not P.require)
     done = ok | ~valid | (cfg.max_iters <= 0)
@@ -95,7 +98,7 @@ def _fresh(P: Problem, valid, x0, ev) -> LaneState:
     i32 = jnp.int32
     return LaneState(x=x0, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok,
                      lam=jnp.asarray(cfg.damping_factor, dtype),
-                     gprev=jnp.zeros((q.shape[0],), dtype), opt=opt, it=jnp.zeros((), i32),
+                     gprev=gprev, opt=opt, it=jnp.zeros((), i32),
                      done=done, status=jnp.asarray(status, i32), best_q=q, best_merit=merit,
                      best_feas=feas, slow=jnp.zeros((), i32))
 
@@ -117,6 +120,8 @@ def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev) -> LaneState:
     q, a, e, J, T, J6, merit, ok, inr = ev
     if not P.keeps_pose:
         T, J6 = s.T, s.J6
+    if not P.keeps_a:
+        a = s.a
     mni = jnp.asarray(cfg.max_iters, jnp.int32)
     finite = jnp.isfinite(merit) & jnp.all(jnp.isfinite(xc)) & jnp.all(jnp.isfinite(J))
     adaptive = cfg.effective_damping == "adaptive"
@@ -172,25 +177,31 @@ def init_lane(chain: Chain, cfg: SolverConfig, T_target, q0) -> LaneState:
     return _fresh(P, valid & jnp.all(jnp.isfinite(q0)), x0, P.evaluate(x0, Tt))
 
 
+def start_point(chain: Chain, cfg: SolverConfig, q0, dtype):
+    """The iterated joints a trial from start configuration ``q0`` begins at (what
+    :func:`init_lane` evaluates): for ``step_lane(..., restart=(fresh, x0))``."""
+    return _start_x(Problem(chain, cfg, dtype), q0)
+
+
 def step_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState,
               restart=None) -> LaneState:
     """One iteration of one lane; a lane that is done comes back unchanged.
 
-    ``restart = (fresh, q0)``: where ``fresh`` is True the lane instead starts a new trial at
-    ``q0``, with the one evaluation this iteration makes (the state :func:`init_lane` gives):
-    the lane-refill runner (:mod:`jaxik.multistart.pool`) starts trials this way inside its
-    rounds, so its trials are exactly the driver's."""
+    ``restart = (fresh, x0)``: where ``fresh`` is True the lane instead starts a new trial at
+    ``x0`` (:func:`start_point` of the start configuration), with the one evaluation this
+    iteration makes (the state :func:`init_lane` gives): the lane-refill runner
+    (:mod:`jaxik.multistart.pool`) starts trials this way inside its rounds, so its trials are
+    exactly the driver's."""
     P = Problem(chain, cfg, T_target.dtype)
     valid, Tt = _target(T_target)
     xc, gprev, opt = _propose(P, s, Tt)
     if restart is None:
         new = _advance(P, s, xc, gprev, opt, P.evaluate(xc, Tt))
         return _select(s.done, s, new)
-    fresh, q0 = restart
-    x0 = _start_x(P, q0)
+    fresh, x0 = restart
     xc = jnp.where(fresh, x0, xc)
     ev = P.evaluate(xc, Tt)
-    new = _select(fresh, _fresh(P, valid & jnp.all(jnp.isfinite(q0)), x0, ev),
+    new = _select(fresh, _fresh(P, valid & jnp.all(jnp.isfinite(x0)), x0, ev),
                   _advance(P, s, xc, gprev, opt, ev))
     return _select(s.done & ~fresh, s, new)
 

@@ -68,6 +68,11 @@ class Problem:
         self.objectives = cfg.all_objectives
         self.obs = cfg.method in ("newton", "lbfgs", "adam")
         self.keeps_pose = bool(self.objectives) or cfg.weighting == "gwpi"
+        # the joint-map multipliers are read back from the state by the objectives and GWPI
+        # only; GWPI alone keeps its previous gradient (otherwise both are empty arrays, which
+        # the lanes carry for nothing)
+        self.keeps_a = self.keeps_pose
+        self.keeps_gprev = cfg.weighting == "gwpi"
         self.require = cfg.in_range_required
         self.closed_form = cfg.jacobian == "closed_form"
         if cfg.method in ("lbfgs", "adam"):
@@ -134,7 +139,9 @@ class Problem:
         its Jacobian from the configured provider (autodiff of the metric, or the closed form
         of :mod:`jaxik.solvers.lm`), the merit, and the success test at this state."""
         cfg = self.cfg
-        q = self.q_of(x)
+        # every x the driver evaluates is already clamped (start and step, driver._start_x /
+        # _propose): with the identity map it is q itself
+        q = x if cfg.joint_limits == "clamp" and not self.jm.mapped else self.q_of(x)
         a = self.jm.multipliers(x)
         if self.closed_form:
             e, Je, T, J6, pe2, th2 = lm.residual_jacobian(self.chain, q, T_target, cfg.ee)
