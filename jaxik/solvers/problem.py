@@ -95,7 +95,9 @@ class Problem:
         return q
 
     def wrap(self, x):
-        """Identity map only: each wrapped revolute joint to its best representative angle."""
+        """Identity map only: each wrapped revolute joint to its best representative angle,
+        ``x`` itself when it is in range (exactly: the modulo's rounding would move a joint
+        held at its limit by an ulp off it), else the ``x + 2 pi k`` in range or nearest it."""
         if self.jm.mapped or not self.wrap_any:
             return x
         two_pi = 2.0 * np.pi
@@ -104,7 +106,8 @@ class Problem:
         below = w - two_pi                          # the representative just below lo
         use_below = (w > hi) & ((w - hi) > (lo - below))
         w = jnp.where(use_below, below, w)
-        return jnp.where(self.wrap_mask, w, x)
+        inside = (x >= lo) & (x <= hi)
+        return jnp.where(self.wrap_mask & ~inside, w, x)
 
     def wrap_unlimited(self, q):
         """Unlimited revolute joints (URDF ``continuous``, full-turn rolls) to (-pi, pi]: the
