@@ -34,7 +34,7 @@ target files (--targets FILE):
 
 output files (--out FILE):
   .csv  one row per target: target, success, status (a name: success, max_iterations,
-        out_of_range, numerical_failure, invalid_target), pos_err (m), rot_err (rad),
+        out_of_range, numerical_failure, invalid_target, stalled), pos_err (m), rot_err (rad),
         iterations, trial, n_trials, stage, reached, in_range, residual_norm, then q_<joint>
         for every joint (rad / m)
   .npz  the same columns as arrays, plus q (N, dof), joint_names and the targets T (N, 4, 4)
