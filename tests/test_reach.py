@@ -161,7 +161,7 @@ def test_npz_round_trip(rmap, tmp_path):
 
 
 def test_h5_in_reuleaux_layout(rmap, tmp_path):
-    h5py = pytest.importorskip("h5py")
+    import h5py  # the test extra installs it
     from scipy.spatial.transform import Rotation
 
     rmap.to_h5(tmp_path / "m.h5")
@@ -222,7 +222,6 @@ def test_base_placement_confirms_its_successes(rmap, chain):
 
 
 def test_plots_write_pngs(rmap, chain, tmp_path):
-    pytest.importorskip("matplotlib")
     path = rmap.plot(tmp_path / "m.png", slices=2)
     assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no voxel layer"):

@@ -12,11 +12,7 @@ import jaxik
 import jaxik.com as com_mod
 from jaxik.robots import example_robot_urdf
 
-pin = pytest.importorskip("pinocchio")
-try:
-    example_robot_urdf("panda")
-except ImportError:  # pragma: no cover - the test extra installs it
-    pytest.skip("example-robot-data is not installed", allow_module_level=True)
+import pinocchio as pin  # noqa: E402  (the test extra installs it and example-robot-data)
 
 BAXTER_ALL = ("head", "l_gripper_l_finger", "l_gripper_r_finger", "r_gripper_l_finger",
               "r_gripper_r_finger")

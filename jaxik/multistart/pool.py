@@ -267,7 +267,6 @@ def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
     :func:`pool_solve` with one lane, and none of its bookkeeping, which for a single pose
     costs more than the iterations)."""
     i32 = jnp.int32
-    n = chain.dof
     zero = jnp.zeros((), i32)
 
     def cond(c):
@@ -291,7 +290,6 @@ def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
               st=jnp.asarray(Status.MAX_ITERATIONS, i32), tot=zero, n=zero,
               win=jnp.full((), -1, i32), work=zero)
     c = jax.lax.while_loop(cond, body, c0)
-    del n
     res = _results(chain, cfg, T_out[None], c["q"][None], c["st"][None], c["tot"][None],
                    c["win"][None], c["n"][None])
     if stats:
