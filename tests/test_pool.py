@@ -174,19 +174,30 @@ def test_active_set_step_holds_the_joints_pushed_out_of_range(rng):
 def test_wrap_picks_the_in_range_representative_then_the_driver_clamps():
     """The driver's start map (wrap of limited revolute joints, then the clamp): the
     representative ``x + 2 pi k`` in range where one is, else the one nearest the range."""
-    from jaxik.solvers.driver import _start_x
-    from jaxik.solvers.problem import Problem
+    from jaxik.solvers.driver import start_point
     chain = jaxik.load_robot("puma")
     lo = np.array([-3.0, -1.0, -np.inf, -1.0, -1.0, -1.0])
     hi = np.array([3.0, 1.0, np.inf, 1.0, 1.0, 1.0])
     chain = chain.with_limits(lo, hi)
-    P = Problem(chain, jaxik.DEFAULT_CONFIG.cast(jnp.float64), jnp.float64)
-    x = jnp.asarray([3.3, 7.0, 12.0, 0.0, 0.0, 0.0])  # 3.3 - 2 pi = -2.98; 7 - 2 pi = 0.717
-    np.testing.assert_allclose(np.asarray(_start_x(P, x))[:3],
+    cfg = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
+
+    def start(x):
+        return np.asarray(start_point(chain, cfg, jnp.asarray(x), jnp.float64))
+
+    # 3.3 - 2 pi = -2.98; 7 - 2 pi = 0.717
+    np.testing.assert_allclose(start([3.3, 7.0, 12.0, 0.0, 0.0, 0.0])[:3],
                                [3.3 - 2 * np.pi, 7.0 - 2 * np.pi, 12.0], atol=1e-12)
-    x = jnp.asarray([-9.0, 2.5, -5.0, 0.0, 0.0, 0.0])  # -9 + 2 pi = -2.72; 2.5 has no
-    np.testing.assert_allclose(np.asarray(_start_x(P, x))[:3],   # representative in [-1, 1]
-                               [-9.0 + 2 * np.pi, 1.0, -5.0], atol=1e-12)   # : clamped
+    # -9 + 2 pi = -2.72; 2.5 has no representative in [-1, 1]: clamped
+    np.testing.assert_allclose(start([-9.0, 2.5, -5.0, 0.0, 0.0, 0.0])[:3],
+                               [-9.0 + 2 * np.pi, 1.0, -5.0], atol=1e-12)
+    # a joint in range, at its limits included, is kept bit for bit (the modulo's rounding
+    # would move a joint at its limit off it, and the active set would let it go)
+    exo = jaxik.load_robot("exo")
+    cfg_exo = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
+    for q in (exo.upper, exo.lower):
+        q = np.where(np.asarray(exo.limited), q, 0.5)
+        got = np.asarray(start_point(exo, cfg_exo, jnp.asarray(q), jnp.float64))
+        np.testing.assert_array_equal(got, q)
 
 
 # ---------------------------------------------------------------------- the default solve
