@@ -80,13 +80,19 @@ class _Call(NamedTuple):
 
 
 def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-            overrides) -> _Call:
+            overrides, com=None) -> _Call:
+    # no SolverConfig given: a chain with several end-effectors solves all of them at once
+    every_tip = config is None or isinstance(config, str)
     config, overrides = _default_config(T_target, config, overrides)
     plan = parse_plan(seeds)
     if q0 is not None and all(s.kind == "kdtree" for s in plan.stages):
         raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
                          "q0=None")
-    T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides)
+    T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides, com, every_tip)
+    if T.ndim == 4 and plan.uses_kdtree:
+        raise ValueError("seeds: the kdtree strategy looks up one end-effector's pose; a "
+                         "whole-body task (several tips or com=) takes the restart strategy "
+                         "(the default) or random starts")
     if seeds is None and lm.differs_from_default(cfg) is None:
         plan = parse_plan(DEFAULT_SEEDS)
     given = q0 is not None
@@ -124,7 +130,7 @@ def _solve_core(chain, cfg, T, q0, index, rbank, seed, ri, ipt, *, plan: Plan,
 
 def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None, *,
           seeds: str | None = None, bank=None, seed=0, round_iters=5, iters_per_trial=None,
-          **overrides) -> IKResult:
+          com=None, **overrides) -> IKResult:
     """Solve inverse kinematics for target poses ``T_target`` of shape ``(..., 4, 4)``.
 
     ``q0``: start configuration(s), ``(dof,)`` or ``(..., dof)`` broadcasting to the targets
@@ -164,7 +170,7 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-                overrides)
+                overrides, com)
     T, lead = c.T, c.lead
     if T.shape[0] == 0:
         return shape_result(jax.tree_util.tree_map(jnp.asarray,
@@ -187,7 +193,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                 bank=None, seed: int = 0, round_iters: int = 5,
                 iters_per_trial: int | None = None, chunk_size: int | None = None,
                 progress=False, workers: int | None = None,
-                devices=None, **overrides) -> IKResult:
+                devices=None, com=None, **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments as
     :func:`solve` (see there).
 
@@ -222,7 +228,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-                overrides)
+                overrides, com)
     plan, T, q, cfg, lead, seed = c.plan, c.T, c.q, c.cfg, c.lead, c.seed
     if not is_concrete(T, q, cfg, seed, c.ri, c.ipt):
         raise ValueError("solve_batch schedules work on the host and cannot run under jit; "

@@ -12,6 +12,7 @@ import numpy as np
 from ..chain import Chain
 from ..compile_options import jit
 from ..memo import ObjectMemo, count_trace
+from ..solvers import frames
 from ..solvers.implicit import implicit_solve
 from ..solvers.inputs import bucket_size, is_concrete
 from ..solvers.result import IKResult
@@ -54,8 +55,7 @@ def pool_entry(chain, cfg, T, q, bank, seed, n, *, trials: int, lanes: int, buck
     N = T.shape[0]
     valid = jnp.arange(bucket) < n
     if bucket != N:
-        T = jnp.concatenate([T, jnp.broadcast_to(jnp.eye(4, dtype=T.dtype),
-                                                 (bucket - N, 4, 4))])
+        T = jnp.concatenate([T, frames.identity_target(cfg, T.dtype, (bucket - N,))])
         if q is not None:
             q = jnp.concatenate([q, jnp.zeros((bucket - N, q.shape[1]), q.dtype)])
     res = pool_solve(chain, cfg, T, valid, seed, trials, q, bank, lanes=lanes)
@@ -97,7 +97,7 @@ def pool_call(chain, cfg, T, q, seed, trials: int, lead=None) -> IKResult:
         if B == N:
             return pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
                               lanes=lanes_for(B), bucket=B, lead=lead)
-        T = pad_rows(T, B, np.eye(4))
+        T = pad_rows(T, B, np.asarray(frames.identity_target(cfg, T.dtype)))
         q = None if q is None else pad_rows(q, B, 0.0)
         res = pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
                          lanes=lanes_for(B), bucket=B, lead=(B,))
@@ -113,4 +113,5 @@ def pool_call(chain, cfg, T, q, seed, trials: int, lead=None) -> IKResult:
 def differentiable(forward, chain, T, aux, cfg) -> IKResult:
     """``forward(chain, T, aux)`` with the implicit-function derivative of ``q`` w.r.t. the
     targets and the chain (:mod:`jaxik.solvers.implicit`); ``aux`` gets none."""
-    return implicit_solve(forward, chain, T, aux, metric=cfg.metric, ee=cfg.ee)
+    return implicit_solve(forward, chain, T, aux, metric=cfg.metric, ee=cfg.ee,
+                          com=cfg.com)

@@ -48,6 +48,7 @@ import jax.numpy as jnp
 from ..chain import Chain
 from ..compile_options import jit
 from ..memo import count_trace
+from ..solvers import frames
 from ..solvers.config import SolverConfig
 from ..solvers.driver import init_lane, lane_result, run_lane, start_point
 from ..solvers.result import IKResult, Status
@@ -77,7 +78,8 @@ def lanes_for(n: int) -> int:
 @jit(static_argnames=("max_trials", "lanes", "bank_size", "stats"))
 def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=None, bank=None,
                *, lanes: int, bank_size: int = BANK_SIZE, stats: bool = False):
-    """Solve targets ``T`` (N, 4, 4) (``valid`` (N,) marks the real ones) with the restart
+    """Solve targets ``T`` (N, 4, 4) (a whole-body task's stacks (N, F, 4, 4),
+    :mod:`jaxik.solvers.frames`) (``valid`` (N,) marks the real ones) with the restart
     pool; see the module docstring. ``cfg``: any (dtype-cast) solver config. ``q0`` (N, dof):
     the starts of trial 0 (None: the seed-bank starts); ``bank``: :func:`make_bank` of this
     chain, seed and dtype (None: built here; ``bank_size=0``: random first starts). Returns an
@@ -90,7 +92,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     P = lanes
     slo, shi = start_range(chain, dtype)
     valid = valid & jnp.all(jnp.isfinite(T.reshape(N, -1)), axis=1)
-    Ts = jnp.where(valid[:, None, None], T, jnp.eye(4, dtype=dtype))
+    rows = (N,) + (1,) * (T.ndim - 1)     # a target's axes: (4, 4), or (F, 4, 4) (frames)
+    Ts = jnp.where(valid.reshape(rows), T, frames.identity_target(cfg, dtype))
     hashes = jax.vmap(target_hash, in_axes=(0, None))(Ts, seed)
     near = None
     if q0 is not None:
@@ -118,7 +121,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     big = jnp.iinfo(jnp.int32).max
     i32 = jnp.int32
     # a target no trial solves is reported at its best failed trial: NaN for invalid rows
-    T_out = jnp.where(valid[:, None, None], Ts, jnp.nan)
+    T_out = jnp.where(valid.reshape(rows), Ts, jnp.nan)
 
     if P == 1 and N == 1:
         return _one_target(chain, cfg, Ts[0], T_out[0], valid[0], trial_starts, K, stats)
@@ -139,8 +142,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     closed0 = ~valid
     order0, R0 = rebuild(closed0, jnp.zeros((N,), bool))
     s0 = dict(
-        lanes=empty_lanes(chain, cfg, P, dtype), Tl=jnp.broadcast_to(jnp.eye(4, dtype=dtype),
-                                                                     (P, 4, 4)),
+        lanes=empty_lanes(chain, cfg, P, dtype), Tl=frames.identity_target(cfg, dtype, (P,)),
         fresh=jnp.zeros((P,), bool), qs=jnp.zeros((P, n), dtype),
         tid=jnp.full((P,), -1, i32), trial=jnp.zeros((P,), i32),
         order=order0, R=R0, items=R0, head=jnp.zeros((), i32), base=jnp.zeros((), i32),
@@ -224,7 +226,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         # a new trial starts from a clean lane on the next round's first iteration; a freed
         # lane without work (or with a trial that can no longer win) stops
         return dict(s, lanes=L._replace(done=L.done | (free & ~take)),
-                    Tl=jnp.where(take[:, None, None], Ts[gt], s["Tl"]), fresh=take,
+                    Tl=jnp.where(take.reshape((P,) + rows[1:]), Ts[gt], s["Tl"]), fresh=take,
                     qs=jnp.where(take[:, None], jax.vmap(
                         lambda q: start_point(chain, cfg, q, dtype))(trial_starts(gt, trial)),
                         s["qs"]),

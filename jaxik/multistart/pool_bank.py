@@ -33,14 +33,29 @@ def _features(T):
         T.shape[:-2] + (9,))], axis=-1)
 
 
+def _tip_features(T, n_tips):
+    """Features of targets ``T (N, 4, 4)``, or of the first ``n_tips`` frames of whole-body
+    stacks ``(N, F, 4, 4)`` side by side (``(N, 12 n_tips)``; the centre-of-mass frame, when
+    there is one, is not a pose and is left out)."""
+    if T.ndim == 3:
+        return _features(T)
+    return _features(T[:, :n_tips]).reshape(T.shape[0], 12 * n_tips)
+
+
+def _ees(ee):
+    return ee if isinstance(ee, tuple) else (ee,)
+
+
 def make_bank(chain: Chain, seed, dtype, ee: int = 0, bank_size: int = BANK_SIZE):
     """The seed bank of trial 0: ``bank_size`` random in-limit configurations drawn from
-    ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``."""
+    ``seed`` and their pose features, ``(q (B, dof), features (B, 12), |features|^2 (B,))``;
+    ``ee`` a tuple (several tips): the tips' features side by side, ``(B, 12 n_tips)``."""
     slo, shi = start_range(chain, dtype)
     hb = mix(jnp.asarray(seed).astype(jnp.uint32) + jnp.uint32(0x5BD1E995))
     idx = jnp.arange(bank_size, dtype=jnp.int32)
     qb = jax.vmap(lambda i: random_start(hb, i, slo, shi))(idx)
-    Fb = _features(jax.vmap(lambda q: ee_pose_lane(chain, q, ee))(qb))
+    Tb = jax.vmap(lambda q: jnp.stack([ee_pose_lane(chain, q, e) for e in _ees(ee)]))(qb)
+    Fb = _features(Tb).reshape(bank_size, -1)
     return qb, Fb, jnp.sum(Fb * Fb, axis=1)
 
 
@@ -99,8 +114,10 @@ def host_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BANK
         u = (mix_np(g[:, None] ^ (j[None, :] * np.uint32(0xC2B2AE35) + np.uint32(1)))
              >> np.uint32(8)).astype(dt)
     qb = (slo + (u * dt.type(1.0 / 16777216.0)) * (shi - slo)).astype(dt)
-    T = _np_ee_poses(chain, qb.astype(np.float64), ee)
-    Fb = np.concatenate([T[:, :3, 3], ROT_WEIGHT * T[:, :3, :3].reshape(-1, 9)], axis=1).astype(dt)
+    Fb = np.concatenate([np.concatenate([T[:, :3, 3], ROT_WEIGHT * T[:, :3, :3].reshape(-1, 9)],
+                                        axis=1)
+                         for T in (_np_ee_poses(chain, qb.astype(np.float64), e)
+                                   for e in _ees(ee))], axis=1).astype(dt)
     # device_put: no copy program to compile per shape, as jnp.asarray of a host array has
     return tuple(jax.device_put((qb, Fb, np.sum(Fb * Fb, axis=1))))
 
@@ -130,12 +147,13 @@ def bank_starts(bank, T, k: int = 1, valid=None):
     (N, k, dof). ``valid`` (N,): blocks of 512 targets with no valid one are skipped (their
     rows get bank configuration 0; a padded batch pays nothing for its padding)."""
     qb, Fb, nb = bank
+    n_tips = Fb.shape[1] // 12
     idx = jnp.arange(qb.shape[0], dtype=jnp.int32)
     # distances in float32 (half the cost of float64 here; a seed needs no more precision)
     Fb32, nb32 = Fb.astype(jnp.float32), nb.astype(jnp.float32)
 
     def nearest(Tc):
-        F = _features(Tc).astype(jnp.float32)
+        F = _tip_features(Tc, n_tips).astype(jnp.float32)
         d = nb32[None, :] - 2.0 * F @ Fb32.T
         if k > 1:   # the nearest of each of k slices of the bank, nearest first
             B = d.shape[1] // k

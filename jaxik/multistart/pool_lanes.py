@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..solvers import frames
 from ..solvers.driver import LaneState, init_lane, step_lane
 
 __all__ = ["ROUND_ITERS", "empty_lanes", "run_round"]
@@ -27,7 +28,8 @@ def empty_lanes(chain, cfg, P: int, dtype) -> LaneState:
     the shapes of :func:`~jaxik.solvers.driver.init_lane`, nothing evaluated."""
     n = chain.dof
     shapes = jax.eval_shape(lambda T, q: init_lane(chain, cfg, T, q),
-                            jax.ShapeDtypeStruct((4, 4), dtype), jax.ShapeDtypeStruct((n,), dtype))
+                            jax.ShapeDtypeStruct(frames.target_shape(cfg), dtype),
+                            jax.ShapeDtypeStruct((n,), dtype))
     lanes = jax.tree_util.tree_map(lambda a: jnp.zeros((P,) + a.shape, a.dtype), shapes)
     return lanes._replace(done=jnp.ones((P,), bool))
 

@@ -83,7 +83,11 @@ class SolverConfig:
     step_rule: :data:`STEP_RULES`.
     criterion: ``"thesis"`` (6.1.10, per coordinate / per axis) or ``"geodesic"``.
     ee: end-effector index (the entry points ``jaxik.solve(..., ee=name)`` also take a name and
-        look it up on the chain).
+        look it up on the chain); a tuple of indices solves those tips at once (a whole-body
+        task, :mod:`jaxik.solvers.frames`: targets ``(..., n_tips, 4, 4)``, the metric a
+        :class:`~jaxik.metrics.MultiFrame` with one part per tip).
+    com: the task also constrains the centre of mass (:func:`jaxik.center_of_mass`): the
+        entry points take its target as ``com=`` (``solve(chain, T, com=[x, y, nan])``).
     lbfgs_memory: memory size of ``optax.lbfgs``.
     reject_divergent: reject steps that increase the residual (see :attr:`accepts_steps`).
     jacobian: how the error Jacobian is computed, :data:`JACOBIANS`: ``"autodiff"`` (any
@@ -151,7 +155,8 @@ class SolverConfig:
     weighting: str = _static("none")
     step_rule: str = _static("constant")
     criterion: str = _static("thesis")
-    ee: int = _static(0)
+    ee: Any = _static(0)
+    com: bool = _static(False)
     lbfgs_memory: int = _static(10)
     reject_divergent: Any = _static(None)
     jacobian: str = _static("autodiff")
@@ -207,6 +212,10 @@ class SolverConfig:
                              f"a config does not know the chain: pass the name to the solver "
                              f"(jaxik.solve(chain, T, ee={self.ee!r}), solve_batch, "
                              f"control.track), which looks it up on the chain as jaxik.fk does")
+        s(self, "ee", _ee_value(self.ee))
+        if not isinstance(self.com, (bool, np.bool_)):
+            raise ValueError(f"config: com must be True or False, got {self.com!r}")
+        s(self, "com", bool(self.com))
         if not _validation.CASTING[0]:  # a cast of a checked config needs no second check
             check_hyperparameters(self)
 
@@ -297,7 +306,7 @@ class SolverConfig:
         if self.weighting == "gwpi" and self.method not in ("jpi", "dls"):
             raise ValueError("config: the gradient-weighted pseudo-inverse (3.3.2) applies to "
                              "JPI and DLS only")
-        if self.jacobian == "closed_form" and \
+        if self.jacobian == "closed_form" and not isinstance(self.ee, tuple) and \
                 getattr(self.metric, "key", None) != CLOSED_FORM_METRIC:
             raise ValueError(f"config: jacobian='closed_form' is written for the metric "
                              f"{CLOSED_FORM_METRIC!r} only, got {self.metric!r}; use "
@@ -307,10 +316,35 @@ class SolverConfig:
             raise ValueError(f"config: active_set=True holds joints at their limits in the "
                              f"JPI/DLS step with joint_limits='clamp', got method="
                              f"{self.method!r}, joint_limits={self.joint_limits!r}")
-        if self.ee < 0 or self.ee >= chain.n_ee:
-            raise ValueError(f"config: end-effector index {self.ee} out of range for chain "
-                             f"{chain.name!r} with {chain.n_ee} end-effector(s)")
+        for ee in (self.ee if isinstance(self.ee, tuple) else (self.ee,)):
+            if ee < 0 or ee >= chain.n_ee:
+                raise ValueError(f"config: end-effector index {ee} out of range for chain "
+                                 f"{chain.name!r} with {chain.n_ee} end-effector(s)")
+        if isinstance(self.ee, tuple) or self.com:
+            self._validate_whole_body(chain)
         check_hyperparameters(self)
+
+    def _validate_whole_body(self, chain) -> None:
+        """The checks of a whole-body task (several tips, the centre of mass)."""
+        k = len(self.ee) if isinstance(self.ee, tuple) else 1
+        frames = getattr(self.metric, "n_frames", 1) if isinstance(self.ee, tuple) else 1
+        if isinstance(self.ee, tuple) and (not getattr(self.metric, "wraps", False) or
+                                           frames != k):
+            raise ValueError(f"config: ee={self.ee!r} solves {k} tips at once and needs a "
+                             f"MultiFrame metric with {k} parts, got {self.metric!r} (the "
+                             f"entry points repeat a single-frame metric for every tip)")
+        if self.all_objectives or self.weighting == "gwpi":
+            raise ValueError("config: objectives, GPM and GWPI act on one end-effector; a "
+                             "whole-body task (several tips or com=True) takes neither")
+        if self.jacobian == "closed_form" and isinstance(self.ee, tuple) and any(
+                getattr(p, "key", None) != CLOSED_FORM_METRIC for p in self.metric.parts):
+            raise ValueError(f"config: jacobian='closed_form' needs the metric "
+                             f"{CLOSED_FORM_METRIC!r} on every tip, got {self.metric!r}; use "
+                             f"jacobian='autodiff'")
+        if self.com and not chain.body_rows:
+            raise ValueError(f"config: com=True needs link masses, and chain {chain.name!r} "
+                             f"has none (a URDF with <inertial> elements, or "
+                             f"Chain.from_joints(..., bodies=...))")
 
     def cast(self, dtype) -> "SolverConfig":
         """All array leaves as arrays of ``dtype`` (``max_iters`` as int32), the metric's
@@ -323,6 +357,21 @@ _FIELDS = [f.name for f in dataclasses.fields(SolverConfig)]
 _DATA = [f.name for f in dataclasses.fields(SolverConfig) if not f.metadata.get("static")]
 _META = [f.name for f in dataclasses.fields(SolverConfig) if f.metadata.get("static")]
 jax.tree_util.register_dataclass(SolverConfig, data_fields=_DATA, meta_fields=_META)
+
+
+def _ee_value(ee):
+    """``ee`` normalised: an index, or a tuple of distinct indices (a list becomes one)."""
+    def index(v):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"config: ee must be an end-effector index or a sequence of "
+                             f"them, got {ee!r}")
+        return int(v)
+    if isinstance(ee, (tuple, list)):
+        out = tuple(index(v) for v in ee)
+        if not out or len(set(out)) != len(out):
+            raise ValueError(f"config: ee must list distinct end-effectors, got {ee!r}")
+        return out
+    return index(ee)
 
 
 def _check_names(kw: dict) -> None:

@@ -25,11 +25,10 @@ import jax
 import jax.numpy as jnp
 
 from ..chain import Chain
-from ..kinematics import ee_pose_lane
+from . import frames
 from .config import SolverConfig
 from .linalg import dsum
 from .problem import Problem
-from .residual import pose_criterion, pose_errors
 from .result import IKResult, Status
 
 __all__ = ["IKResult", "LaneState", "Status", "init_lane", "start_point", "step_lane", "run_lane",
@@ -42,8 +41,8 @@ class LaneState(NamedTuple):
     e: Any           # residual (m,)
     J: Any           # error Jacobian w.r.t. x (m, n)
     a: Any           # joint-map multipliers (n,; empty unless objectives or GWPI read them)
-    T: Any           # end-effector pose (4, 4)
-    J6: Any          # geometric Jacobian (6, n)
+    T: Any           # end-effector pose (4, 4); a whole-body task's frames (F, 4, 4)
+    J6: Any          # geometric Jacobian (6, n); (F, 6, n)
     merit: Any       # |e|^2 (+ penalties for the optimisation-based methods)
     ok: Any          # success criterion holds at this state
     lam: Any         # current damping factor
@@ -65,7 +64,8 @@ def _select(pred, a, b):
 def _target(T_target):
     """Whether the target is finite, and the target to iterate on (identity if not)."""
     valid = jnp.all(jnp.isfinite(T_target))
-    return valid, jnp.where(valid, T_target, jnp.eye(4, dtype=T_target.dtype))
+    return valid, jnp.where(valid, T_target, jnp.broadcast_to(jnp.eye(4, dtype=T_target.dtype),
+                                                              T_target.shape))
 
 
 def _start_x(P: Problem, q0):
@@ -237,10 +237,10 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
     P = Problem(chain, cfg, dtype)
     valid, Tt = _target(T_target)
     q = P.wrap_unlimited(q)
-    T = ee_pose_lane(chain, q, cfg.ee)
-    e = P.metric(T, Tt)
-    pos, rot = pose_errors(T, Tt)
-    reached = pose_criterion(cfg.criterion, T, Tt, cfg.pos_tol, cfg.rot_tol, P.parts) & valid
+    T = frames.pose(chain, cfg, q)
+    e = frames.residual(chain, cfg, P.metric, q, Tt)
+    pos, rot = frames.errors(cfg, T, Tt)
+    reached = frames.reached(cfg, P.parts, T, Tt, dtype) & valid
     inr = P.in_range(q)
     success = reached & (inr | (not P.require))
     status = jnp.where(success, Status.SUCCESS,

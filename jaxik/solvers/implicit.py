@@ -45,8 +45,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from typing import NamedTuple
+
 from ..kinematics import ee_pose_lane, jacobian_lane
 from ..memo import count_trace
+from . import frames
 from .config import make_config
 from .lm import DEFAULT_CONFIG
 from .residual import resolve_metric
@@ -141,16 +144,95 @@ def _cotangent_core(metric, chain, q, ok, T, g, *, ee: int):
     return pull(cot_a)[0], gT
 
 
-def implicit_solve(forward, chain, T, aux, *, metric, ee: int):
+class _Task(NamedTuple):
+    """The static task of a whole-body solve (what :mod:`.frames` reads of a config)."""
+    ee: object
+    com: bool
+
+
+def _moved_frames(task, Tt, d):
+    """Targets ``Tt (F, 4, 4)`` moved by twists ``d (F, 6)`` (the centre-of-mass frame by
+    its translation ``d[:3]`` only: its diagonal is the mask of the constrained axes)."""
+    k = len(frames.tips(task))
+    out = []
+    for i in range(Tt.shape[0]):
+        if i < k:
+            R = Tt[i, :3, :3] + _skew(d[i, 3:]) @ Tt[i, :3, :3]
+            out.append(Tt[i].at[:3, :3].set(R).at[:3, 3].add(d[i, :3]))
+        else:
+            out.append(Tt[i].at[:3, 3].add(d[i, :3]))
+    return jnp.stack(out)
+
+
+def _frame_cotangents(task, Ta, Tt, ga, gd):
+    """The twists' cotangents ``ga``, ``gd`` (F, 6) of the actual and target frames as
+    cotangents of the (F, 4, 4) arrays (:func:`_twist` transposed; the centre of mass by
+    its translation)."""
+    k = len(frames.tips(task))
+    zero = jnp.zeros((4, 4), Tt.dtype)
+    ca, ct = [], []
+    for i in range(Tt.shape[0]):
+        if i < k:
+            ca.append(jax.vjp(lambda x: _twist(Ta[i], x), zero)[1](ga[i])[0])
+            ct.append(jax.vjp(lambda x: _twist(Tt[i], x), zero)[1](gd[i])[0])
+        else:
+            ca.append(zero.at[:3, 3].set(ga[i, :3]))
+            ct.append(zero.at[:3, 3].set(gd[i, :3]))
+    return jnp.stack(ca), jnp.stack(ct)
+
+
+def _frames_parts(metric, chain, task, q, Tt):
+    """``(J_e, M_a, M_t, Ta)`` of one whole-body lane: the error Jacobian and how the
+    residual moves with twists of the actual and target frames ((m, F, 6) each)."""
+    Ta = frames.pose(chain, task, q)
+    F = Tt.shape[0]
+
+    def f(da, dt):
+        return frames.residual_of_frames(task, metric, _moved_frames(task, Ta, da),
+                                         _moved_frames(task, Tt, dt))
+    z = jnp.zeros((F, 6), Tt.dtype)
+    Ma, Mt = jax.jacfwd(f, argnums=(0, 1))(z, z)
+    Je = jax.jacfwd(lambda x: frames.residual(chain, task, metric, x, Tt))(q)
+    return Je, Ma, Mt, Ta
+
+
+@partial(jax.jit, static_argnames=("task",))
+def _frames_cotangent_core(metric, chain, q, ok, T, g, *, task):
+    """:func:`_cotangent_core` of a whole-body task (targets ``T (N, F, 4, 4)``)."""
+    count_trace("solvers.implicit.cotangent")
+    metric = resolve_metric(metric)
+    eye = frames.identity_target(task, T.dtype, (T.shape[0],))
+    Ts = jnp.where(ok[:, None, None, None], T, eye)
+    qs = jnp.where(ok[:, None], q, jnp.zeros((), q.dtype))
+    g = jnp.where(ok[:, None], g, jnp.zeros((), g.dtype)).astype(q.dtype)
+
+    def one(qi, Ti, gi):
+        Je, Ma, Mt, Ta = _frames_parts(metric, chain, task, qi, Ti)
+        U, sinv, Vt, _ = _svd_parts(Je, q.dtype)
+        u = U @ (sinv * (Vt @ gi))
+        ga = -jnp.tensordot(u, Ma, axes=1)
+        gd = -jnp.tensordot(u, Mt, axes=1)
+        return _frame_cotangents(task, Ta, Ti, ga, gd)
+    cot_a, gT = jax.vmap(one)(qs, Ts, g)
+    cot_a = jnp.where(ok[:, None, None, None], cot_a, jnp.zeros((), cot_a.dtype))
+    gT = jnp.where(ok[:, None, None, None], gT, jnp.zeros((), gT.dtype))
+    _, pull = jax.vjp(lambda c: jax.vmap(lambda qi: frames.pose(c, task, qi))(qs), chain)
+    return pull(cot_a)[0], gT
+
+
+def implicit_solve(forward, chain, T, aux, *, metric, ee, com: bool = False):
     """``forward(chain, T, aux)`` (an :class:`~jaxik.IKResult` over the lanes of ``T``
     (N, 4, 4)) with the implicit-function derivative of its ``q`` w.r.t. ``T`` and the
     chain's array leaves (module docstring), as a ``jax.custom_vjp``; ``aux`` (start
-    configurations, config arrays, seeds, ...) gets a zero cotangent. ``metric``, ``ee``: the
-    residual the solve drove to zero. The forward solve runs on primal values only (its
+    configurations, config arrays, seeds, ...) gets a zero cotangent. ``metric``, ``ee``,
+    ``com``: the residual the solve drove to zero (a tuple ``ee`` or ``com``: a whole-body
+    task, :mod:`jaxik.solvers.frames`, whose targets are ``(N, F, 4, 4)`` stacks; the
+    centre-of-mass target's cotangent is that of the stack's translation entries). The forward solve runs on primal values only (its
     iterations are never differentiated); the backward pass is one jitted program."""
     # aux and the metric travel as flat leaves: their cotangents are never rebuilt into a
     # config, whose constructor would check them as hyperparameters
     leaves, treedef = jax.tree_util.tree_flatten((aux, metric))
+    whole = isinstance(ee, tuple) or bool(com)   # targets (N, F, 4, 4): mod:`.frames`
 
     def call(chain, T, leaves):
         return forward(chain, T, jax.tree_util.tree_unflatten(treedef, leaves)[0])
@@ -162,7 +244,11 @@ def implicit_solve(forward, chain, T, aux, *, metric, ee: int):
     def run_bwd(saved, ct):
         chain, T, q, ok, lv = saved
         met = jax.tree_util.tree_unflatten(treedef, lv)[1]
-        g_chain, g_T = _cotangent_core(met, chain, q, ok, T, ct.q, ee=ee)
+        if whole:
+            g_chain, g_T = _frames_cotangent_core(met, chain, q, ok, T, ct.q,
+                                                  task=_Task(ee, bool(com)))
+        else:
+            g_chain, g_T = _cotangent_core(met, chain, q, ok, T, ct.q, ee=ee)
         g_chain = jax.tree_util.tree_map(lambda c, x: c.astype(jnp.result_type(x)), g_chain,
                                          chain)
         return g_chain, g_T.astype(T.dtype), [None] * len(lv)
@@ -198,6 +284,9 @@ def solution_jacobian(chain, result, T_target, config=None):
     solved with (default :data:`jaxik.DEFAULT_CONFIG`); its metric and ``ee`` define the
     residual. ``T_target (..., 4, 4)`` as passed to the solve."""
     cfg = DEFAULT_CONFIG if config is None else make_config(config)
+    if isinstance(cfg.ee, tuple) or cfg.com:
+        raise ValueError("config: solution_jacobian takes a one-end-effector config; for a "
+                         "whole-body task (several tips, com) use jax.jacrev of jaxik.solve")
     T = jnp.asarray(T_target)
     q = jnp.asarray(result.q)
     if T.shape[-2:] != (4, 4) or T.shape[:-2] != q.shape[:-1]:

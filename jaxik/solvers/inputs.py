@@ -18,7 +18,9 @@ import numpy as np
 
 from ..memo import Memo
 from ..chain import Chain
+from ..metrics import MultiFrame
 from ..metrics.success import check_tolerances
+from . import frames
 from .config import SolverConfig, make_config
 from .residual import metric_size
 
@@ -224,23 +226,103 @@ def _validated(cfg: SolverConfig, chain: Chain) -> None:
         _VALID.put(key, True)
 
 
-def prepare(chain: Chain, T_target, q0, config, overrides):
+def _ee_override(chain: Chain, ee):
+    """``ee=`` of an entry point: an index or name, or a sequence of them (several tips)."""
+    def one(v):
+        if isinstance(v, str):  # an end-effector name, looked up as fk does
+            try:
+                return chain.ee_index(v)
+            except ValueError as exc:
+                raise ValueError(f"ee: {exc}") from None
+        return v
+    if isinstance(ee, (tuple, list)):
+        return tuple(one(v) for v in ee)
+    return one(ee)
+
+
+def _whole_body_config(chain: Chain, cfg: SolverConfig, overrides, com, every_tip):
+    """The config of the task the call asks for: every tip of a chain with several
+    end-effectors when ``every_tip`` (the caller gave no :class:`SolverConfig`) and no
+    ``ee``; ``com`` given: the centre of mass too; a single-frame metric repeated on every
+    tip."""
+    changes = {}
+    if every_tip and "ee" not in overrides and chain.n_ee > 1 and cfg.ee == 0:
+        changes["ee"] = tuple(range(chain.n_ee))
+    if com is not None:
+        changes["com"] = True
+    ee = changes.get("ee", cfg.ee)
+    if isinstance(ee, tuple) and not getattr(cfg.metric, "wraps", False):
+        changes["metric"] = MultiFrame.repeat(cfg.metric, len(ee))
+    return cfg.replace(**changes) if changes else cfg
+
+
+def _pack_whole_body(cfg: SolverConfig, T, com, lead_tips):
+    """Targets ``T (..., k, 4, 4)`` (or ``(..., 4, 4)`` for one tip) and ``com (..., 3)`` as
+    the stacks of :mod:`jaxik.solvers.frames`; returns ``(T (..., F, 4, 4), lead)``."""
+    k = len(frames.tips(cfg))
+    if isinstance(cfg.ee, tuple):
+        if T.ndim < 3 or T.shape[-3] != k:
+            raise ValueError(f"T_target must have shape (..., {k}, 4, 4) for the {k} tips "
+                             f"{lead_tips} (pass ee=<one end-effector> to solve one), got "
+                             f"shape {tuple(T.shape)}")
+        lead = T.shape[:-3]
+    else:
+        lead = T.shape[:-2]
+        T = T[..., None, :, :]
+    if not cfg.com:
+        return T, lead
+    c = _real_array(com, "com").astype(T.dtype)
+    xp = np if isinstance(c, np.ndarray) and isinstance(T, np.ndarray) else jnp
+    if c.ndim == 0 or c.shape[-1] != 3:
+        raise ValueError(f"com must have shape (3,) or (..., 3), got shape {tuple(c.shape)}")
+    try:
+        c = xp.broadcast_to(c, lead + (3,))
+    except ValueError:
+        raise ValueError(f"com of shape {tuple(c.shape)} does not broadcast to the targets' "
+                         f"leading shape {lead} + (3,)") from None
+    if is_concrete(c) and np.isinf(np.asarray(c)).any():
+        raise ValueError("com contains infinite values (NaN components are free; the others "
+                         "must be finite)")
+    if xp is np:
+        with np.errstate(invalid="ignore"):
+            m = np.isfinite(c).astype(T.dtype)
+        cd = np.where(m > 0, c, 0.0).astype(T.dtype)
+        frame = np.zeros(lead + (1, 4, 4), T.dtype)
+        idx = np.arange(3)
+        frame[..., 0, idx, idx] = m
+        frame[..., 0, :3, 3] = cd
+        frame[..., 0, 3, 3] = 1.0
+    else:
+        frame = frames.com_target_frame(c, T.dtype)[..., None, :, :]
+    return xp.concatenate([T, frame], axis=-3), lead
+
+
+def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=False):
     """Validate and convert the inputs of an IK entry point.
 
-    Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``."""
+    Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``; for
+    a whole-body task (several tips, ``com``: :mod:`jaxik.solvers.frames`) ``T`` is the
+    ``(N, F, 4, 4)`` stack of the tips' targets and the centre-of-mass frame. ``every_tip``:
+    a chain with several end-effectors solves all of them unless ``ee`` says otherwise."""
     if not isinstance(chain, Chain):
         raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
-    if isinstance(overrides.get("ee"), str):  # an end-effector name, looked up as fk does
-        try:
-            overrides = dict(overrides, ee=chain.ee_index(overrides["ee"]))
-        except ValueError as exc:
-            raise ValueError(f"ee: {exc}") from None
+    if "ee" in overrides:
+        overrides = dict(overrides, ee=_ee_override(chain, overrides["ee"]))
     cfg = make_config(config, **overrides)
     if not isinstance(cfg, SolverConfig):  # pragma: no cover - make_config guarantees it
         raise TypeError("config")
+    cfg = _whole_body_config(chain, cfg, overrides, com, every_tip)
     T = check_targets(T_target)
     dtype = T.dtype
-    lead = T.shape[:-2]
+    whole = isinstance(cfg.ee, tuple) or cfg.com
+    if whole:
+        names = [chain.ee_names[e] for e in (cfg.ee if isinstance(cfg.ee, tuple)
+                                             else (cfg.ee,))]
+        T, lead = _pack_whole_body(cfg, T, com, names)
+    else:
+        if com is not None:  # pragma: no cover - com given makes the task whole-body
+            raise ValueError("com")
+        lead = T.shape[:-2]
     if q0 is None:
         q0 = default_q0(chain)
     q0 = _real_array(q0, "q0").astype(dtype)
@@ -260,8 +342,17 @@ def prepare(chain: Chain, T_target, q0, config, overrides):
         check_tolerances(dtype, cfg.pos_tol, cfg.rot_tol, name="config.")
     cfg = cfg.cast(dtype)
     N = math.prod(lead)
-    T = T.reshape((N, 4, 4))
-    if N:
+    frame_shape = T.shape[len(lead):]
+    T = T.reshape((N,) + frame_shape)
+    if N and whole:
+        k = frame_shape[0] - int(cfg.com)
+        tips, _ = sanitize_targets(T[:, :k])
+        # a lane with one bad tip is invalid as a whole (NaN everywhere: INVALID_TARGET)
+        tx = np if isinstance(tips, np.ndarray) and isinstance(T, np.ndarray) else jnp
+        bad = ~(tx.all(tx.isfinite(tips), axis=(-3, -2, -1)))
+        T = tx.concatenate([tips, T[:, k:]], axis=1) if cfg.com else tips
+        T = tx.where(bad[:, None, None, None], np.nan, T).astype(dtype)
+    elif N:
         T, _ = sanitize_targets(T)
     return T, q0.reshape((N, chain.dof)), cfg, lead
 

@@ -75,6 +75,10 @@ def differs_from_default(cfg: SolverConfig) -> str | None:
 
 def _differs(cfg: SolverConfig) -> str | None:
     key = getattr(cfg.metric, "key", None)
+    parts = getattr(cfg.metric, "parts", None)
+    if isinstance(cfg.ee, tuple) and parts:   # a whole-body task: the metric on every tip
+        keys = {getattr(p, "key", None) for p in parts}
+        key = keys.pop() if len(keys) == 1 else None
     checks = (
         (cfg.method == "dls", "method must be 'dls'"),
         (cfg.effective_damping == "adaptive", "damping must be 'adaptive' (ADF)"),

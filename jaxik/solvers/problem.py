@@ -11,15 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
-from ..kinematics import ee_pose_lane
-from ..metrics.criteria import margined_tolerances
 from ..rotations import fsum_prod
-from . import lm
+from . import frames
 from .config import SolverConfig
 from .joint_maps import JointMap
 from .linalg import dsum
 from .redundancy import Context, gwpi_weights
-from .residual import constrained_parts, error_jacobian, pose_criterion, resolve_metric
+from .residual import constrained_parts, resolve_metric
 from .update_rules import (clamp_step, halley_step, inverse_step, least_squares_step,
                            manipulability_damping, newton_step, null_space_projection,
                            optimal_step_size, sdls_step, transpose_step)
@@ -128,13 +126,13 @@ class Problem:
     def merit_of_x(self, x, T_target):
         """Scalar objective of the optimisation-based methods, ``1/2 |e|^2 + penalties``."""
         q = self.q_of(x)
-        T = ee_pose_lane(self.chain, q, self.cfg.ee)
-        e = self.metric(T, T_target)
+        e = frames.residual(self.chain, self.cfg, self.metric, q, T_target)
         return 0.5 * dsum(e * e) + self.penalty(q)
 
     def jac_of_x(self, x, T_target):
         q = self.q_of(x)
-        _, Je, _, _ = error_jacobian(self.metric, self.chain, q, T_target, self.cfg.ee)
+        Je = frames.residual_jacobian(self.chain, self.cfg, self.metric, q, T_target,
+                                      False)[1]
         return Je * self.jm.multipliers(x)[None, :]
 
     def evaluate(self, x, T_target):
@@ -146,26 +144,19 @@ class Problem:
         # _propose): with the identity map it is q itself
         q = x if cfg.joint_limits == "clamp" and not self.jm.mapped else self.q_of(x)
         a = self.jm.multipliers(x)
-        if self.closed_form:
-            e, Je, T, J6, pe2, th2 = lm.residual_jacobian(self.chain, q, T_target, cfg.ee)
-        else:
-            e, Je, T, J6 = error_jacobian(self.metric, self.chain, q, T_target, cfg.ee)
+        e, Je, T, J6, pe2, th2 = frames.residual_jacobian(self.chain, cfg, self.metric, q,
+                                                          T_target, self.closed_form)
         J = Je * a[None, :] if self.jm.mapped else Je
         if self.obs:
             merit = 0.5 * dsum(e * e) + self.penalty(q)
         else:
             merit = dsum(e * e)
-        if self.closed_form and cfg.criterion == "geodesic":
-            # the geodesic criterion on the errors the residual already holds (its position
-            # part and rotation vector), against the same margined tolerances
-            tp, tr = margined_tolerances(jnp.asarray(cfg.pos_tol, self.dtype),
-                                         jnp.asarray(cfg.rot_tol, self.dtype),
-                                         T_target[:3, 3], self.dtype)
-            tp, tr = jnp.maximum(tp, 0.0), jnp.maximum(tr, 0.0)
-            reached = jnp.isfinite(merit) & (pe2 <= tp * tp) & (th2 <= tr * tr)
-        else:
-            reached = pose_criterion(cfg.criterion, T, T_target, cfg.pos_tol, cfg.rot_tol,
-                                     self.parts)
+        # the closed form's errors (its position part and rotation vector) give the geodesic
+        # criterion without a second pose comparison, against the same margined tolerances
+        closed = (pe2, th2) if self.closed_form else None
+        reached = frames.reached(cfg, self.parts, T, T_target, self.dtype, closed)
+        if closed is not None and cfg.criterion == "geodesic":
+            reached = reached & jnp.isfinite(merit)
         inr = self.in_range(q)
         ok = reached & (inr | (not self.require))
         return q, a, e, J, T, J6, merit, ok, inr

@@ -337,7 +337,7 @@ def render(cfg, strict: bool = True) -> str:
         for prefix, v, d in (("PTOL", pos, _THESIS_TOL[0]), ("RTOL", rot, _THESIS_TOL[1])):
             if v is not None and not _close(v, d, strict):
                 parts.append(prefix + _fmt(v))
-    for name in ("step_rule", "ee", "lbfgs_memory", "reject_divergent", "weight_cost",
+    for name in ("step_rule", "ee", "com", "lbfgs_memory", "reject_divergent", "weight_cost",
                  "jacobian", "active_set", "stall_exit"):
         if getattr(cfg, name) != defaults[name]:
             fail(name, "has no token")

@@ -111,6 +111,7 @@ def check_hyperparameters(cfg) -> None:
     m = cfg.lbfgs_memory
     if isinstance(m, bool) or not isinstance(m, numbers.Integral) or m < 1:
         raise ValueError(f"config: lbfgs_memory must be an integer >= 1, got {m!r}")
-    e = cfg.ee
-    if isinstance(e, bool) or not isinstance(e, numbers.Integral) or e < 0:
-        raise ValueError(f"config: ee must be an end-effector index >= 0, got {e!r}")
+    for e in (cfg.ee if isinstance(cfg.ee, tuple) else (cfg.ee,)):
+        if isinstance(e, bool) or not isinstance(e, numbers.Integral) or e < 0:
+            raise ValueError(f"config: ee must be an end-effector index >= 0 (or a tuple of "
+                             f"them), got {cfg.ee!r}")
