@@ -187,15 +187,22 @@ def _np_start_range(chain: Chain, dt):
     if lower.dtype.itemsize > dt.itemsize:
         lo = np.where(lo.astype(lower.dtype) < lower, np.nextafter(lo, dt.type(np.inf)), lo)
         hi = np.where(hi.astype(upper.dtype) > upper, np.nextafter(hi, dt.type(-np.inf)), hi)
-    slo = np.where(limited & np.isfinite(lo), lo, -np.pi).astype(dt)
-    shi = np.where(limited & np.isfinite(hi), hi, np.pi).astype(dt)
+    # an unlimited joint: its nominal range where finite (a floating base's +-1 m), else +-pi
+    nlo = np.where(np.isfinite(lower), lower, -np.pi).astype(dt)
+    nhi = np.where(np.isfinite(upper), upper, np.pi).astype(dt)
+    slo = np.where(limited & np.isfinite(lo), lo, nlo).astype(dt)
+    shi = np.where(limited & np.isfinite(hi), hi, nhi).astype(dt)
     return slo, shi
 
 
 def start_range(chain: Chain, dtype):
     """``(lo, hi)``: the range of random starts, the limits (rounded inwards in a narrower
-    dtype, :func:`jaxik.solvers.problem.inward_limits`) and +-pi for unlimited joints."""
+    dtype, :func:`jaxik.solvers.problem.inward_limits`); for unlimited joints their nominal
+    range where it is finite (as :meth:`jaxik.Chain.nominal_limits`), else +-pi."""
     limited = np.asarray(chain.limited, bool)
     lower, upper = inward_limits(chain.lower, chain.upper, dtype)
-    return (jnp.where(limited & jnp.isfinite(lower), lower, -np.pi),
-            jnp.where(limited & jnp.isfinite(upper), upper, np.pi))
+    nlo, nhi = jnp.asarray(chain.lower).astype(dtype), jnp.asarray(chain.upper).astype(dtype)
+    nlo = jnp.where(jnp.isfinite(nlo), nlo, -np.pi)
+    nhi = jnp.where(jnp.isfinite(nhi), nhi, np.pi)
+    return (jnp.where(limited & jnp.isfinite(lower), lower, nlo),
+            jnp.where(limited & jnp.isfinite(upper), upper, nhi))
