@@ -34,6 +34,7 @@ import numpy as np
 
 from .assemble import assemble
 from .dh import LENGTH_UNITS, dh_joint_specs, scale_translation, unit_scale
+from .floating import add_floating_base
 from .joints import FIXED, PRISMATIC, REVOLUTE, JointSpec
 from .joints import as_point as _point
 from .joints import as_transform as _transform
@@ -51,9 +52,10 @@ class Chain:
     ``joint_names`` (one per row, fixed rows included), ``link_names``, ``limited``,
     ``ee_rows``/``ee_names`` (end-effectors: the row each one is rigidly attached to, -1 for
     the base), ``point_rows``/``point_names`` (task points), ``mimic_rows`` (per row, the
-    leader row of a mimic joint, -1 for none) and ``body_rows``/``body_names`` (link masses);
-    names resolve to indices at trace time. The chain's own ``name`` is a label outside the
-    cache key (no recompiles).
+    leader row of a mimic joint, -1 for none), ``body_rows``/``body_names`` (link masses) and
+    ``floating_base`` (the name of the six virtual base joints of :meth:`with_floating_base`,
+    ``""`` for a fixed base); names resolve to indices at trace time. The chain's own ``name``
+    is a label outside the cache key (no recompiles).
 
     Array fields: ``pre``, ``post`` (rows x 4 x 4), ``lower``, ``upper`` (dof,), ``base`` (4x4,
     pose of the chain base in the world frame), ``tools`` (n_ee x 4 x 4, end-effector offsets),
@@ -85,6 +87,7 @@ class Chain:
     mimic_rows: tuple = field(default=(), metadata=dict(static=True))
     body_rows: tuple = field(default=(), metadata=dict(static=True))
     body_names: tuple = field(default=(), metadata=dict(static=True))
+    floating_base: str = field(default="", metadata=dict(static=True))
     mimic_multiplier: Any = None
     mimic_offset: Any = None
     masses: Any = None
@@ -237,7 +240,8 @@ class Chain:
 
     @classmethod
     def from_urdf(cls, text_or_path, base_link: str | None = None, tip_link=None, *,
-                  name: str | None = None, locked: dict | None = None) -> "Chain":
+                  name: str | None = None, locked: dict | None = None,
+                  floating_base: bool = False) -> "Chain":
         """Build the chain (one tip) or tree (a tuple of tips) joining ``base_link`` to the
         tip links of a URDF, one end-effector per tip named by its link, in the given order.
 
@@ -246,12 +250,14 @@ class Chain:
         base: the root link above the (first) tip. Revolute, continuous (unlimited), prismatic
         and fixed joints are supported on the chain; ``<mimic>`` joints follow their leader;
         ``locked={"joint": value}`` makes joints fixed at a value; link ``<inertial>`` masses
-        feed :func:`jaxik.center_of_mass`. See :mod:`jaxik.urdf` and :mod:`jaxik.urdf_tree`.
+        feed :func:`jaxik.center_of_mass`. ``floating_base=True``: a free 6-DoF base before the
+        first joint (:meth:`with_floating_base`, its moving link named after ``base_link``).
+        See :mod:`jaxik.urdf` and :mod:`jaxik.urdf_tree`.
         """
         from .urdf import chain_from_urdf
 
         return chain_from_urdf(cls, text_or_path, base_link=base_link, tip_link=tip_link,
-                               name=name, locked=locked)
+                               name=name, locked=locked, floating_base=floating_base)
 
     # ------------------------------------------------------------------ modifiers
     def with_tool(self, tool, ee=0) -> "Chain":
@@ -264,6 +270,18 @@ class Chain:
     def with_base(self, base) -> "Chain":
         """A copy with the pose of the chain base in the world frame replaced."""
         return _frozen(dataclasses.replace(self, base=_transform(base, "base")))
+
+    def with_floating_base(self, name: str = "floating_base", link: str | None = None) -> "Chain":
+        """A copy on a free 6-DoF base: six unlimited virtual joints first in ``q``, prismatic
+        along world x, y, z then revolute about z, y, x (``{name}_x``, ``_y``, ``_z``,
+        ``_yaw``, ``_pitch``, ``_roll``): the base pose is ``Trans(x, y, z) Rz(yaw) Ry(pitch)
+        Rx(roll)`` in the world frame, singular (gimbal lock) at ``pitch = +-pi/2``. The rest
+        of ``q`` keeps its order; ``fk`` at ``q`` is that pose times the fixed chain's ``fk`` at
+        the rest of ``q`` (the old ``base`` is folded into the first rows, the new one is the
+        identity). ``link``: the moving frame's link name (default ``name``). Random starts use
+        +-1 m for the translations. A second floating base is a ValueError. See
+        :mod:`jaxik.floating`."""
+        return _frozen(add_floating_base(self, name, link))
 
     def with_limits(self, lower, upper) -> "Chain":
         """A copy with new joint limits (radians / metres, shape ``(dof,)``)."""
@@ -333,7 +351,8 @@ class Chain:
 _DATA_FIELDS = ("pre", "post", "lower", "upper", "base", "tools", "points",
                 "mimic_multiplier", "mimic_offset", "masses", "coms")
 _META_FIELDS = ("kinds", "parents", "joint_names", "link_names", "limited", "ee_rows",
-                "ee_names", "point_rows", "point_names", "mimic_rows", "body_rows", "body_names")
+                "ee_names", "point_rows", "point_names", "mimic_rows", "body_rows", "body_names",
+                "floating_base")
 
 
 class _Label:

@@ -22,6 +22,9 @@ where given, are mapped through the coupling and intersected into the leader's l
 construction, so a solver that respects the leader's limits respects the follower's. A follower
 whose leader is not on the chain (choose a tip that includes the leader) is a ``ValueError``.
 
+Floating base. ``floating_base=True`` puts a free 6-DoF base (:mod:`jaxik.floating`) before
+the first joint; its moving link is ``base_link``, whose inertial then moves with it.
+
 Locked joints. ``locked={"joint": value}`` turns moving joints of the chain into fixed rows
 with their transform at that value (radians or metres, inside the joint's limits): a reduced
 model. Followers of a locked leader are locked with it.
@@ -245,8 +248,11 @@ def _locked_values(locked, details, where):
     return out
 
 
-def chain_from_urdf(cls, text_or_path, base_link=None, tip_link=None, name=None, locked=None):
+def chain_from_urdf(cls, text_or_path, base_link=None, tip_link=None, name=None, locked=None,
+                    floating_base=False):
     """See :meth:`jaxik.Chain.from_urdf`."""
+    if not isinstance(floating_base, (bool, np.bool_)):
+        raise ValueError(f"floating_base must be True or False, got {floating_base!r}")
     graph = _graph(text_or_path)
     tips = tip_tuple(tip_link)
     base_link, tips, rows, parents, tip_rows = tree_rows(graph, base_link, tips)
@@ -275,6 +281,8 @@ def chain_from_urdf(cls, text_or_path, base_link=None, tip_link=None, name=None,
     if all(s.kind == FIXED for s in specs):
         raise ValueError(f"the chain {where} has only fixed joints" if not lock else
                          f"the chain {where} has only fixed or locked joints")
-    return cls.from_joints(specs, name=name or graph["name"],
-                           end_effectors=[(t, r, np.eye(4)) for t, r in zip(tips, tip_rows)],
-                           bodies=_bodies(graph, base_link, rows))
+    chain = cls.from_joints(specs, name=name or graph["name"],
+                            end_effectors=[(t, r, np.eye(4)) for t, r in zip(tips, tip_rows)],
+                            bodies=_bodies(graph, base_link, rows))
+    # the moving frame of the floating base is the base link: bodies fixed to it move with it
+    return chain.with_floating_base(link=base_link) if floating_base else chain
