@@ -83,12 +83,14 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
             overrides, com=None) -> _Call:
     # no SolverConfig given: a chain with several end-effectors solves all of them at once
     every_tip = config is None or isinstance(config, str)
+    default_solver = config is None
     config, overrides = _default_config(T_target, config, overrides)
     plan = parse_plan(seeds)
     if q0 is not None and all(s.kind == "kdtree" for s in plan.stages):
         raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
                          "q0=None")
-    T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides, com, every_tip)
+    T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides, com, every_tip,
+                              default_solver)
     if T.ndim == 4 and plan.uses_kdtree:
         raise ValueError("seeds: the kdtree strategy looks up one end-effector's pose; a "
                          "whole-body task (several tips or com=) takes the restart strategy "

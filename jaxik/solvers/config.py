@@ -212,7 +212,7 @@ class SolverConfig:
                              f"a config does not know the chain: pass the name to the solver "
                              f"(jaxik.solve(chain, T, ee={self.ee!r}), solve_batch, "
                              f"control.track), which looks it up on the chain as jaxik.fk does")
-        s(self, "ee", _ee_value(self.ee))
+        s(self, "ee", _validation.normalize_ee(self.ee))
         if not isinstance(self.com, (bool, np.bool_)):
             raise ValueError(f"config: com must be True or False, got {self.com!r}")
         s(self, "com", bool(self.com))
@@ -321,30 +321,8 @@ class SolverConfig:
                 raise ValueError(f"config: end-effector index {ee} out of range for chain "
                                  f"{chain.name!r} with {chain.n_ee} end-effector(s)")
         if isinstance(self.ee, tuple) or self.com:
-            self._validate_whole_body(chain)
+            _validation.check_whole_body(self, chain)
         check_hyperparameters(self)
-
-    def _validate_whole_body(self, chain) -> None:
-        """The checks of a whole-body task (several tips, the centre of mass)."""
-        k = len(self.ee) if isinstance(self.ee, tuple) else 1
-        frames = getattr(self.metric, "n_frames", 1) if isinstance(self.ee, tuple) else 1
-        if isinstance(self.ee, tuple) and (not getattr(self.metric, "wraps", False) or
-                                           frames != k):
-            raise ValueError(f"config: ee={self.ee!r} solves {k} tips at once and needs a "
-                             f"MultiFrame metric with {k} parts, got {self.metric!r} (the "
-                             f"entry points repeat a single-frame metric for every tip)")
-        if self.all_objectives or self.weighting == "gwpi":
-            raise ValueError("config: objectives, GPM and GWPI act on one end-effector; a "
-                             "whole-body task (several tips or com=True) takes neither")
-        if self.jacobian == "closed_form" and isinstance(self.ee, tuple) and any(
-                getattr(p, "key", None) != CLOSED_FORM_METRIC for p in self.metric.parts):
-            raise ValueError(f"config: jacobian='closed_form' needs the metric "
-                             f"{CLOSED_FORM_METRIC!r} on every tip, got {self.metric!r}; use "
-                             f"jacobian='autodiff'")
-        if self.com and not chain.body_rows:
-            raise ValueError(f"config: com=True needs link masses, and chain {chain.name!r} "
-                             f"has none (a URDF with <inertial> elements, or "
-                             f"Chain.from_joints(..., bodies=...))")
 
     def cast(self, dtype) -> "SolverConfig":
         """All array leaves as arrays of ``dtype`` (``max_iters`` as int32), the metric's
@@ -357,21 +335,6 @@ _FIELDS = [f.name for f in dataclasses.fields(SolverConfig)]
 _DATA = [f.name for f in dataclasses.fields(SolverConfig) if not f.metadata.get("static")]
 _META = [f.name for f in dataclasses.fields(SolverConfig) if f.metadata.get("static")]
 jax.tree_util.register_dataclass(SolverConfig, data_fields=_DATA, meta_fields=_META)
-
-
-def _ee_value(ee):
-    """``ee`` normalised: an index, or a tuple of distinct indices (a list becomes one)."""
-    def index(v):
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-            raise ValueError(f"config: ee must be an end-effector index or a sequence of "
-                             f"them, got {ee!r}")
-        return int(v)
-    if isinstance(ee, (tuple, list)):
-        out = tuple(index(v) for v in ee)
-        if not out or len(set(out)) != len(out):
-            raise ValueError(f"config: ee must list distinct end-effectors, got {ee!r}")
-        return out
-    return index(ee)
 
 
 def _check_names(kw: dict) -> None:

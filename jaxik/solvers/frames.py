@@ -32,9 +32,17 @@ from . import lm
 from .linalg import dsum
 from .residual import error_jacobian, pose_criterion, pose_errors
 
-__all__ = ["is_whole_body", "tips", "n_frames", "target_shape", "identity_target", "pose",
+__all__ = ["WHOLE_BODY_DEFAULTS", "is_whole_body", "tips", "n_frames", "target_shape", "identity_target", "pose",
            "residual", "residual_of_frames", "residual_jacobian", "reached", "errors", "com_target_frame",
            "com_part"]
+
+
+#: what the default solver changes for a whole-body task (``jaxik.solve(chain, T)`` with several
+#: tips or ``com=``, no config given): trials of up to 60 iterations without the stall exit. A
+#: stacked task of many frames cuts its merit more slowly than one pose, and the stall exit
+#: (tuned on single arms) ended trials that were converging: on the Unitree G1 (floating base,
+#: feet and hands, CoM xy; 64 targets, seed 123) 84 % succeeded with it and 100 % without it
+WHOLE_BODY_DEFAULTS = {"stall_exit": False, "max_iters": 60}
 
 
 def is_whole_body(cfg) -> bool:

@@ -240,11 +240,14 @@ def _ee_override(chain: Chain, ee):
     return one(ee)
 
 
-def _whole_body_config(chain: Chain, cfg: SolverConfig, overrides, com, every_tip):
+def _whole_body_config(chain: Chain, cfg: SolverConfig, overrides, com, every_tip,
+                       default_solver):
     """The config of the task the call asks for: every tip of a chain with several
     end-effectors when ``every_tip`` (the caller gave no :class:`SolverConfig`) and no
     ``ee``; ``com`` given: the centre of mass too; a single-frame metric repeated on every
-    tip."""
+    tip; with the default solver (``default_solver``) a whole-body task's iteration
+    defaults :data:`jaxik.solvers.frames.WHOLE_BODY_DEFAULTS` where ``overrides`` does not
+    set them."""
     changes = {}
     if every_tip and "ee" not in overrides and chain.n_ee > 1 and cfg.ee == 0:
         changes["ee"] = tuple(range(chain.n_ee))
@@ -253,6 +256,9 @@ def _whole_body_config(chain: Chain, cfg: SolverConfig, overrides, com, every_ti
     ee = changes.get("ee", cfg.ee)
     if isinstance(ee, tuple) and not getattr(cfg.metric, "wraps", False):
         changes["metric"] = MultiFrame.repeat(cfg.metric, len(ee))
+    if default_solver and (isinstance(ee, tuple) or com is not None):
+        changes.update({k: v for k, v in frames.WHOLE_BODY_DEFAULTS.items()
+                        if k not in overrides})
     return cfg.replace(**changes) if changes else cfg
 
 
@@ -297,13 +303,15 @@ def _pack_whole_body(cfg: SolverConfig, T, com, lead_tips):
     return xp.concatenate([T, frame], axis=-3), lead
 
 
-def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=False):
+def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=False,
+            default_solver=False):
     """Validate and convert the inputs of an IK entry point.
 
     Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``; for
     a whole-body task (several tips, ``com``: :mod:`jaxik.solvers.frames`) ``T`` is the
     ``(N, F, 4, 4)`` stack of the tips' targets and the centre-of-mass frame. ``every_tip``:
-    a chain with several end-effectors solves all of them unless ``ee`` says otherwise."""
+    a chain with several end-effectors solves all of them unless ``ee`` says otherwise;
+    ``default_solver``: the caller gave no config (see :func:`_whole_body_config`)."""
     if not isinstance(chain, Chain):
         raise TypeError(f"chain must be a jaxik.Chain, got {type(chain).__name__}")
     if "ee" in overrides:
@@ -311,7 +319,7 @@ def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=F
     cfg = make_config(config, **overrides)
     if not isinstance(cfg, SolverConfig):  # pragma: no cover - make_config guarantees it
         raise TypeError("config")
-    cfg = _whole_body_config(chain, cfg, overrides, com, every_tip)
+    cfg = _whole_body_config(chain, cfg, overrides, com, every_tip, default_solver)
     T = check_targets(T_target)
     dtype = T.dtype
     whole = isinstance(cfg.ee, tuple) or cfg.com

@@ -1,4 +1,5 @@
-"""Checks of the numeric hyperparameters of a :class:`~jaxik.solvers.SolverConfig`.
+"""Checks of the numeric hyperparameters of a :class:`~jaxik.solvers.SolverConfig`, of its
+``ee`` field and of a whole-body task (several tips, the centre of mass).
 
 Every concrete value (a Python number, a numpy array, a jax array outside a trace) is checked
 when the config is built; traced values are skipped, so under a caller's ``jit`` nothing is
@@ -13,10 +14,12 @@ import numbers
 import jax
 import numpy as np
 
+from .choices import CLOSED_FORM_METRIC
+
 #: True while :func:`jaxik.solvers.casting.cast_config` rebuilds an already checked config
 CASTING = [False]
 
-__all__ = ["check_hyperparameters", "concrete"]
+__all__ = ["check_hyperparameters", "concrete", "normalize_ee", "check_whole_body"]
 
 #: fields that must be finite and > 0
 _POSITIVE_FINITE = ("step_size", "damping_factor", "damping_min", "manip_threshold", "pos_tol",
@@ -115,3 +118,42 @@ def check_hyperparameters(cfg) -> None:
         if isinstance(e, bool) or not isinstance(e, numbers.Integral) or e < 0:
             raise ValueError(f"config: ee must be an end-effector index >= 0 (or a tuple of "
                              f"them), got {cfg.ee!r}")
+
+
+def normalize_ee(ee):
+    """``ee`` normalised: an index, or a tuple of distinct indices (a list becomes one)."""
+    def index(v):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"config: ee must be an end-effector index or a sequence of "
+                             f"them, got {ee!r}")
+        return int(v)
+    if isinstance(ee, (tuple, list)):
+        out = tuple(index(v) for v in ee)
+        if not out or len(set(out)) != len(out):
+            raise ValueError(f"config: ee must list distinct end-effectors, got {ee!r}")
+        return out
+    return index(ee)
+
+
+def check_whole_body(cfg, chain) -> None:
+    """The checks of a config's whole-body task (several tips, the centre of mass) on
+    ``chain`` (:mod:`jaxik.solvers.frames`)."""
+    k = len(cfg.ee) if isinstance(cfg.ee, tuple) else 1
+    frames = getattr(cfg.metric, "n_frames", 1) if isinstance(cfg.ee, tuple) else 1
+    if isinstance(cfg.ee, tuple) and (not getattr(cfg.metric, "wraps", False) or
+                                       frames != k):
+        raise ValueError(f"config: ee={cfg.ee!r} solves {k} tips at once and needs a "
+                         f"MultiFrame metric with {k} parts, got {cfg.metric!r} (the "
+                         f"entry points repeat a single-frame metric for every tip)")
+    if cfg.all_objectives or cfg.weighting == "gwpi":
+        raise ValueError("config: objectives, GPM and GWPI act on one end-effector; a "
+                         "whole-body task (several tips or com=True) takes neither")
+    if cfg.jacobian == "closed_form" and isinstance(cfg.ee, tuple) and any(
+            getattr(p, "key", None) != CLOSED_FORM_METRIC for p in cfg.metric.parts):
+        raise ValueError(f"config: jacobian='closed_form' needs the metric "
+                         f"{CLOSED_FORM_METRIC!r} on every tip, got {cfg.metric!r}; use "
+                         f"jacobian='autodiff'")
+    if cfg.com and not chain.body_rows:
+        raise ValueError(f"config: com=True needs link masses, and chain {chain.name!r} "
+                         f"has none (a URDF with <inertial> elements, or "
+                         f"Chain.from_joints(..., bodies=...))")
