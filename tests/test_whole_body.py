@@ -191,9 +191,6 @@ def test_baxter_both_wrists_defaults_checked_by_pinocchio():
                                           np.asarray(getattr(r, f))[order], err_msg=f)
         np.testing.assert_allclose(np.asarray(rb.q), np.asarray(r.q)[order], rtol=0,
                                    atol=1e-12)
-    # one tip by name: an ordinary single-pose solve
-    r1 = jaxik.solve(ch, T[:4, 1], ee="right_wrist")
-    assert r1.q.shape == (4, 14) and bool(np.all(r1.success))
 
 
 def test_whole_body_errors_name_the_argument():

@@ -91,10 +91,10 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
                          "q0=None")
     T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides, com, every_tip,
                               default_solver)
-    if T.ndim == 4 and plan.uses_kdtree:
-        raise ValueError("seeds: the kdtree strategy looks up one end-effector's pose; a "
-                         "whole-body task (several tips or com=) takes the restart strategy "
-                         "(the default) or random starts")
+    if T.ndim == 4 and (plan.uses_kdtree or plan.uses_analytic):
+        raise ValueError(f"seeds={seeds!r}: the kdtree and analytic strategies start from one "
+                         f"end-effector's pose; a whole-body task (several tips or com=) takes "
+                         f"the restart strategy (the default) or random starts")
     if seeds is None and lm.differs_from_default(cfg) is None:
         plan = parse_plan(DEFAULT_SEEDS)
     given = q0 is not None
@@ -134,6 +134,14 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
           seeds: str | None = None, bank=None, seed=0, round_iters=5, iters_per_trial=None,
           com=None, **overrides) -> IKResult:
     """Solve inverse kinematics for target poses ``T_target`` of shape ``(..., 4, 4)``.
+
+    Whole-body tasks (:mod:`jaxik.solvers.frames`, docs/whole-body.md): a chain with several
+    end-effectors solves all of them unless ``ee=`` (a name, an index, or a tuple of them) or
+    a :class:`SolverConfig` says otherwise, with ``T_target`` of shape ``(..., n_tips, 4, 4)``
+    (one pose per tip); ``com`` ``(3,)`` or ``(..., 3)`` also constrains the centre of mass
+    (:func:`jaxik.center_of_mass`), NaN components free (``[x, y, nan]``: its ground
+    projection). Success then needs every tip and the constrained CoM components within the
+    tolerances; ``pos_err``/``rot_err`` are the largest over them.
 
     ``q0``: start configuration(s), ``(dof,)`` or ``(..., dof)`` broadcasting to the targets
     (default the thesis's ``q_l + 0.3 (q_h - q_l)``, 6.1.11). ``config``: a

@@ -72,14 +72,16 @@ def identity_target(cfg, dtype, lead=()):
 
 
 def com_target_frame(c, dtype):
-    """The centre-of-mass frame of targets ``c (..., 3)`` (NaN components free)."""
+    """The centre-of-mass frame of targets ``c (..., 3)`` (NaN components free; an
+    infinite component makes the frame NaN: the target is invalid)."""
     c = jnp.asarray(c, dtype)
     m = jnp.isfinite(c).astype(dtype)
     cd = jnp.where(m > 0, c, 0.0)
     eye3 = jnp.eye(3, dtype=dtype)
     top = jnp.concatenate([m[..., :, None] * eye3, cd[..., :, None]], axis=-1)
     last = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], dtype), c.shape[:-1] + (1, 4))
-    return jnp.concatenate([top, last], axis=-2)
+    frame = jnp.concatenate([top, last], axis=-2)
+    return jnp.where(jnp.any(jnp.isinf(c), axis=-1)[..., None, None], jnp.nan, frame)
 
 
 def com_part(chain, q, frame):
