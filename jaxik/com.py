@@ -19,9 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .chain import Chain
-from .kinematics import check_q, link_frames_lane
+from .kinematics import check_q, link_frames_lane, weighted_points_lane
 
-__all__ = ["center_of_mass", "com_jacobian", "com_lane", "total_mass"]
+__all__ = ["center_of_mass", "com_jacobian", "com_lane", "com_and_jacobian_lane", "total_mass"]
 
 
 def _check_bodies(chain: Chain):
@@ -59,6 +59,21 @@ def com_lane(chain: Chain, q):
         moment = moment + R[:, 0] * mc_r[k, 0] + R[:, 1] * mc_r[k, 1] + R[:, 2] * mc_r[k, 2] \
             + m_r[k] * p
     return moment / jnp.sum(m)
+
+
+def com_and_jacobian_lane(chain: Chain, q):
+    """``(c (3,), dc/dq (3, dof))`` for one configuration, the Jacobian in closed form
+    (:func:`jaxik.kinematics.weighted_points_lane` with the mass fractions of the rows at
+    their mass centres): one pass of the joint frames, no forward-mode sweep over the joints
+    (the solvers' centre-of-mass task uses it)."""
+    c = jnp.asarray(chain.coms).astype(q.dtype)
+    m = jnp.asarray(chain.masses).astype(q.dtype)
+    rows = sorted(set(chain.body_rows))
+    S = jnp.asarray(np.asarray([[rb == r for rb in chain.body_rows] for r in rows],
+                               np.float64), q.dtype)
+    m_r = S @ m
+    centre = (S @ (m[:, None] * c)) / jnp.where(m_r > 0, m_r, 1.0)[:, None]
+    return weighted_points_lane(chain, q, rows, m_r / jnp.sum(m), centre)
 
 
 def _map(fn, q):

@@ -26,7 +26,7 @@ __all__ = [
     "ee_pose_lane",
     "jacobian_lane",
     "link_poses_lane",
-    "link_frames_lane",
+    "link_frames_lane", "weighted_points_lane",
     "fk",
     "ee_poses",
     "link_poses",
@@ -185,6 +185,55 @@ def link_frames_lane(chain: Chain, q, rows=None):
     _, M, post, base = _joint_frames(chain, q)
     rows = range(chain.n_rows) if rows is None else rows
     return [_const(base) if i < 0 else _compose(M[i], _const(post[i])) for i in rows]
+
+
+def weighted_points_lane(chain: Chain, q, rows, weights, points):
+    """``(S (3,), J (3, dof))`` for one configuration: the weighted sum ``S = sum_k w_k p_k``
+    of points ``points[k]`` (3,) fixed in the child link frame of row ``rows[k]`` (static;
+    ``-1``: the base frame) and its Jacobian ``dS/dq``, in closed form: the column of joint
+    ``j`` is ``z_j x (S_j - W_j o_j)`` (revolute) or ``W_j z_j`` (prismatic), with ``S_j``,
+    ``W_j`` the weighted sum and total weight of the points past ``j`` and ``o_j``, ``z_j``
+    its origin and axis (a mimic row adds its multiplier times that to its leader's column).
+    The centre of mass is this with the link masses (:func:`jaxik.com.com_lane`)."""
+    A, M, post, base = _joint_frames(chain, q)
+    w = jnp.asarray(weights).astype(q.dtype)
+    pts = jnp.asarray(points).astype(q.dtype)
+    P = []
+    for k, r in enumerate(rows):
+        F = _const(base) if r < 0 else _compose(M[r], _const(post[r]))
+        P.append(_apply_point(F, pts[k]))
+    zero = jnp.zeros(3, q.dtype)
+    S = sum((w[k] * P[k] for k in range(len(rows))), zero)
+    # the weighted sum and weight of the points past each row, accumulated from the leaves
+    # up (a parent row always comes before its children): one pass over the rows
+    n = chain.n_rows
+    sub_S, sub_W = [None] * n, [None] * n
+    for k, r in enumerate(rows):
+        if r >= 0:
+            sub_S[r] = w[k] * P[k] if sub_S[r] is None else sub_S[r] + w[k] * P[k]
+            sub_W[r] = w[k] if sub_W[r] is None else sub_W[r] + w[k]
+    for i in range(n - 1, -1, -1):
+        p = chain.parents[i]
+        if p >= 0 and sub_S[i] is not None:
+            sub_S[p] = sub_S[i] if sub_S[p] is None else sub_S[p] + sub_S[i]
+            sub_W[p] = sub_W[i] if sub_W[p] is None else sub_W[p] + sub_W[i]
+    cols = [zero] * chain.dof
+    qi = chain.q_index
+    mult = jnp.asarray(chain.mimic_multiplier, q.dtype) if chain.has_mimic else None
+    for i, kind in enumerate(chain.kinds):
+        if kind == FIXED or sub_S[i] is None:
+            continue
+        R, o = A[i]
+        z = R[:, 2]
+        if kind == REVOLUTE:
+            col = _cross(z, sub_S[i] - sub_W[i] * o)
+        else:
+            col = sub_W[i] * z
+        if chain.is_mimic(i):
+            col = mult[i] * col
+        cols[qi[i]] = col if cols[qi[i]] is zero else cols[qi[i]] + col
+    J = jnp.stack(cols, axis=-1) if cols else jnp.zeros((3, 0), q.dtype)
+    return S, J
 
 
 def link_poses_lane(chain: Chain, q):

@@ -220,3 +220,29 @@ def test_whole_body_errors_name_the_argument():
         jaxik.solve(ch, T, objectives=(jaxik.solvers.JointMidrange(),), **TASK)
     with pytest.raises(ValueError, match="solution_jacobian"):
         solution_jacobian(ch, None, T, jaxik.solvers.make_config(ee=(0, 1), metric=POSITIONS))
+
+
+def test_closed_form_com_jacobian_equals_autodiff_numpy_and_pinocchio():
+    """The solvers' centre-of-mass Jacobian (``com_and_jacobian_lane``, closed form) against
+    ``jax.jacfwd`` of the centre of mass, central differences of the numpy tree, and Pinocchio
+    on the Panda (a mimic finger)."""
+    from jaxik.com import com_and_jacobian_lane
+    from test_tree_urdf import pin_com
+    ch = tree()
+    q = ch.random_q((3,), seed=8)
+    c, J = jax.vmap(lambda x: com_and_jacobian_lane(ch, x))(jnp.asarray(q))
+    np.testing.assert_allclose(J, jaxik.com_jacobian(ch, q), atol=1e-13)
+    eps = 1e-6
+    for k in range(3):
+        np.testing.assert_allclose(c[k], numpy_frames(q[k])[1], atol=1e-13)
+        fd = np.stack([(numpy_frames(q[k] + eps * e)[1] - numpy_frames(q[k] - eps * e)[1])
+                       / (2 * eps) for e in np.eye(7)], axis=1)
+        np.testing.assert_allclose(J[k], fd, atol=1e-8)
+    panda, model = chain_of("panda"), model_of("panda")
+    qp = panda.random_q((3,), seed=2)
+    c, J = jax.vmap(lambda x: com_and_jacobian_lane(panda, x))(jnp.asarray(qp))
+    from test_tree_urdf import map_jacobian
+    for k in range(3):
+        cp, Jp = pin_com(model, pin_q(model, panda, qp[k]))
+        np.testing.assert_allclose(c[k], cp, atol=1e-9)
+        np.testing.assert_allclose(J[k], map_jacobian(model, panda, Jp), atol=1e-9)

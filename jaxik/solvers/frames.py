@@ -12,8 +12,8 @@ whose translation is the target ``c_d`` of :func:`jaxik.center_of_mass` and whos
 ``com=[x, y, nan]``: NaN components are free). The residual stacks the metric's rows of every
 tip (a :class:`~jaxik.metrics.MultiFrame`, one part per tip) and the three rows
 ``m * (c(q) - c_d)``; its Jacobian stacks the tips' Jacobians (by autodiff, or the closed
-form of :mod:`jaxik.solvers.lm` part by part) and ``m * dc/dq`` (autodiff of the centre of
-mass). A pose is reached when every tip meets the criterion on what its part declares and the
+form of :mod:`jaxik.solvers.lm` part by part) and ``m * dc/dq`` (the closed form of
+:func:`jaxik.com.com_and_jacobian_lane`). A pose is reached when every tip meets the criterion on what its part declares and the
 distance over the constrained centre-of-mass components is within ``pos_tol``; the reported
 ``pos_err``/``rot_err`` are the largest over the tips (and the centre of mass).
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..com import com_lane
+from ..com import com_and_jacobian_lane, com_lane
 from ..kinematics import ee_pose_lane, jacobian_lane
 from ..metrics.criteria import margined_tolerances
 from . import lm
@@ -174,11 +174,11 @@ def residual_jacobian(chain, cfg, metric, q, Tt, closed_form: bool):
 
 
 def _com_jac(chain, q, frame):
-    """``((r, c), (dr/dq, dc/dq))`` by forward-mode autodiff (one pass per joint)."""
-    f = lambda x: com_part(chain, x, frame)  # noqa: E731
-    (r, c) = f(q)
-    Jr, Jc = jax.jacfwd(f)(q)
-    return (r, c), (Jr, Jc)
+    """``((r, c), (dr/dq, dc/dq))``: the centre of mass and its Jacobian in closed form
+    (:func:`jaxik.com.com_and_jacobian_lane`)."""
+    c, Jc = com_and_jacobian_lane(chain, q)
+    m = jnp.diagonal(frame[:3, :3])
+    return (m * (c - frame[:3, 3]), c), (m[:, None] * Jc, Jc)
 
 
 def reached(cfg, parts, T, Tt, dtype, closed=None):
