@@ -216,7 +216,7 @@ def _validated(cfg: SolverConfig, chain: Chain) -> None:
     """``cfg.validate`` for this chain's structure, remembered for hashable configs (a
     repeated call with the same config and robot does not check again)."""
     try:
-        key = (cfg, chain.dof, chain.n_ee)
+        key = (cfg, chain.dof, chain.n_ee, bool(chain.body_rows))
         if key in _VALID:
             return
     except TypeError:
