@@ -113,9 +113,18 @@ def _propose(P: Problem, s: LaneState, Tt):
     return xc, gprev, opt
 
 
-def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev) -> LaneState:
+#: the fields a step's acceptance decides (the candidate's or the previous ones)
+_STEP_FIELDS = ("x", "q", "e", "J", "a", "T", "J6", "merit", "ok", "gprev", "opt")
+#: the fields every iteration updates (damping, counters, status, the best visited)
+_LOOP_FIELDS = ("lam", "it", "done", "status", "best_q", "best_merit", "best_feas", "slow")
+
+
+def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev, restart=None) -> LaneState:
     """The state after evaluating candidate ``xc`` (``ev``): acceptance, damping, the best
-    configuration visited, the stall exit and the end of the iterations."""
+    configuration visited, the stall exit and the end of the iterations. A lane that is done
+    comes back unchanged. ``restart = (fresh, valid)``: where ``fresh``, the state of a new
+    trial at ``xc`` instead (:func:`_fresh`; ``valid``: its target and start are finite).
+    The candidate's arrays are selected once (accepted, or a new trial), not once per case."""
     cfg = P.cfg
     q, a, e, J, T, J6, merit, ok, inr = ev
     if not P.keeps_pose:
@@ -139,14 +148,11 @@ def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev) -> LaneState:
                         jnp.maximum(s.lam / G, cfg.damping_min))
     else:
         lam = s.lam
-    cand = s._replace(x=xc, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok,
-                      gprev=gprev, opt=opt)
-    new = _select(accept, cand, s)
     it = s.it + 1
     feas = inr | (not P.require)
     better = accept & ((feas & ~s.best_feas) | ((feas == s.best_feas) &
                                                   (merit < s.best_merit)))
-    okn = new.ok
+    okn = jnp.where(accept, ok, s.ok)
     if cfg.stall_exit:
         progress = accept & (merit < cfg.stall_ratio * s.merit)
         slow = jnp.where(progress, 0, s.slow + 1).astype(jnp.int32)
@@ -162,10 +168,26 @@ def _advance(P: Problem, s: LaneState, xc, gprev, opt, ev) -> LaneState:
                                  jnp.where(stalled, Status.STALLED,
                                            jnp.where(it >= mni, Status.MAX_ITERATIONS,
                                                      Status.RUNNING)))).astype(jnp.int32)
-    return new._replace(lam=lam, it=it, done=done, status=status,
-                        best_q=jnp.where(better, q, s.best_q),
-                        best_merit=jnp.where(better, merit, s.best_merit),
-                        best_feas=jnp.where(better, feas, s.best_feas), slow=slow)
+    cand = dict(x=xc, q=q, e=e, J=J, a=a, T=T, J6=J6, merit=merit, ok=ok, gprev=gprev, opt=opt)
+    loop = dict(lam=lam, it=it, done=done, status=status,
+                best_q=jnp.where(better, q, s.best_q),
+                best_merit=jnp.where(better, merit, s.best_merit),
+                best_feas=jnp.where(better, feas, s.best_feas), slow=slow)
+    take = accept & ~s.done
+    if restart is not None:
+        fresh, valid = restart
+        F = _fresh(P, valid, xc, ev)
+        take = take | fresh
+        # a new trial's step fields are the candidate's, but for its own rule state
+        cand = dict(cand, gprev=F.gprev, opt=F.opt) if not (P.keeps_gprev or P.tx) else \
+            dict(cand, gprev=jnp.where(fresh, F.gprev, gprev),
+                 opt=_select(fresh, F.opt, opt))
+    kept = {k: getattr(s, k) for k in _STEP_FIELDS}
+    out = _select(take, cand, kept)
+    loop = _select(s.done, {k: getattr(s, k) for k in _LOOP_FIELDS}, loop)
+    if restart is not None:
+        loop = _select(fresh, {k: getattr(F, k) for k in _LOOP_FIELDS}, loop)
+    return LaneState(**out, **loop)
 
 
 # ---------------------------------------------------------------------- lane functions
@@ -196,14 +218,11 @@ def step_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState,
     valid, Tt = _target(T_target)
     xc, gprev, opt = _propose(P, s, Tt)
     if restart is None:
-        new = _advance(P, s, xc, gprev, opt, P.evaluate(xc, Tt))
-        return _select(s.done, s, new)
+        return _advance(P, s, xc, gprev, opt, P.evaluate(xc, Tt))
     fresh, x0 = restart
     xc = jnp.where(fresh, x0, xc)
-    ev = P.evaluate(xc, Tt)
-    new = _select(fresh, _fresh(P, valid & jnp.all(jnp.isfinite(x0)), x0, ev),
-                  _advance(P, s, xc, gprev, opt, ev))
-    return _select(s.done & ~fresh, s, new)
+    return _advance(P, s, xc, gprev, opt, P.evaluate(xc, Tt),
+                    (fresh, valid & jnp.all(jnp.isfinite(x0))))
 
 
 def run_lane(chain: Chain, cfg: SolverConfig, T_target, state: LaneState, n_iters=None):
