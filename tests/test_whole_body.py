@@ -15,9 +15,7 @@ from jaxik import JointSpec
 from jaxik.metrics import MultiFrame
 from jaxik.solvers import frames
 from jaxik.solvers.implicit import solution_jacobian
-from test_tree_urdf import chain_of, model_of, pin_poses, pin_q
-
-import pinocchio as pin  # noqa: E402  (a test dependency, as in test_tree_urdf)
+from test_tree_urdf import chain_of, model_of, pin_poses, pin_q   # Pinocchio references
 
 DICACO = jaxik.metrics.get("DiCaCo")
 

@@ -22,11 +22,10 @@ Everything here acts on one lane (no batch axes); the driver and the runners ``v
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from ..com import com_and_jacobian_lane, com_lane
-from ..kinematics import ee_pose_lane, jacobian_lane
+from ..kinematics import ee_pose_lane
 from ..metrics.criteria import margined_tolerances
 from . import lm
 from .linalg import dsum
