@@ -23,6 +23,7 @@ Everything here acts on one lane (no batch axes); the driver and the runners ``v
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from ..com import com_and_jacobian_lane, com_lane
 from ..kinematics import ee_pose_lane
@@ -32,8 +33,7 @@ from .linalg import dsum
 from .residual import error_jacobian, pose_criterion, pose_errors
 
 __all__ = ["WHOLE_BODY_DEFAULTS", "is_whole_body", "tips", "n_frames", "target_shape", "identity_target", "pose",
-           "residual", "residual_of_frames", "residual_jacobian", "reached", "errors", "com_target_frame",
-           "com_part"]
+           "residual", "residual_of_frames", "residual_jacobian", "reached", "errors", "com_target_frame"]
 
 
 #: what the default solver changes for a whole-body task (``jaxik.solve(chain, T)`` with several
@@ -70,24 +70,23 @@ def identity_target(cfg, dtype, lead=()):
     return jnp.broadcast_to(jnp.eye(4, dtype=dtype), tuple(lead) + target_shape(cfg))
 
 
-def com_target_frame(c, dtype):
+def com_target_frame(c, dtype, xp=jnp):
     """The centre-of-mass frame of targets ``c (..., 3)`` (NaN components free; an
-    infinite component makes the frame NaN: the target is invalid)."""
-    c = jnp.asarray(c, dtype)
-    m = jnp.isfinite(c).astype(dtype)
-    cd = jnp.where(m > 0, c, 0.0)
-    eye3 = jnp.eye(3, dtype=dtype)
-    top = jnp.concatenate([m[..., :, None] * eye3, cd[..., :, None]], axis=-1)
-    last = jnp.broadcast_to(jnp.asarray([0, 0, 0, 1], dtype), c.shape[:-1] + (1, 4))
-    frame = jnp.concatenate([top, last], axis=-2)
-    return jnp.where(jnp.any(jnp.isinf(c), axis=-1)[..., None, None], jnp.nan, frame)
+    infinite component makes the frame NaN: the target is invalid). ``xp``: ``jax.numpy``,
+    or ``numpy`` for concrete host arrays (the same operations, no device dispatch)."""
+    c = xp.asarray(c, dtype)
+    with np.errstate(invalid="ignore"):
+        m = xp.isfinite(c).astype(dtype)
+    cd = xp.where(m > 0, c, 0.0).astype(dtype)
+    top = xp.concatenate([m[..., :, None] * xp.eye(3, dtype=dtype), cd[..., :, None]], axis=-1)
+    last = xp.broadcast_to(xp.asarray([0, 0, 0, 1], dtype), c.shape[:-1] + (1, 4))
+    frame = xp.concatenate([top, last], axis=-2)
+    return xp.where(xp.any(xp.isinf(c), axis=-1)[..., None, None], np.nan, frame).astype(dtype)
 
 
-def com_part(chain, q, frame):
-    """``(r (3,), c (3,))``: the centre-of-mass residual ``m * (c(q) - c_d)`` and ``c(q)``."""
-    c = com_lane(chain, q)
-    m = jnp.diagonal(frame[:3, :3])
-    return m * (c - frame[:3, 3]), c
+def _com_rows(c, frame):
+    """The centre-of-mass rows ``m * (c - c_d)`` of a frame ``[diag(m), c_d]``."""
+    return jnp.diagonal(frame[:3, :3]) * (c - frame[:3, 3])
 
 
 def _com_pose(c):
@@ -129,7 +128,7 @@ def residual_of_frames(cfg, metric, T, Tt):
     k = len(tips(cfg))
     rows = [p(T[i], Tt[i]) for i, p in enumerate(_parts(metric, k))]
     if cfg.com:
-        rows.append(jnp.diagonal(Tt[k, :3, :3]) * (T[k, :3, 3] - Tt[k, :3, 3]))
+        rows.append(_com_rows(T[k, :3, 3], Tt[k]))
     return jnp.concatenate(rows)
 
 
@@ -176,8 +175,7 @@ def _com_jac(chain, q, frame):
     """``((r, c), (dr/dq, dc/dq))``: the centre of mass and its Jacobian in closed form
     (:func:`jaxik.com.com_and_jacobian_lane`)."""
     c, Jc = com_and_jacobian_lane(chain, q)
-    m = jnp.diagonal(frame[:3, :3])
-    return (m * (c - frame[:3, 3]), c), (m[:, None] * Jc, Jc)
+    return (_com_rows(c, frame), c), (jnp.diagonal(frame[:3, :3])[:, None] * Jc, Jc)
 
 
 def reached(cfg, parts, T, Tt, dtype, closed=None):
@@ -199,7 +197,7 @@ def reached(cfg, parts, T, Tt, dtype, closed=None):
         ok = jnp.all(pose_criterion(cfg.criterion, T[:k], Tt[:k], cfg.pos_tol, cfg.rot_tol,
                                     parts))
         if cfg.com:
-            r = jnp.diagonal(Tt[k, :3, :3]) * (T[k, :3, 3] - Tt[k, :3, 3])
+            r = _com_rows(T[k, :3, 3], Tt[k])
             tp, _ = _margins(cfg, Tt[k, :3, 3], dtype)
             ok = ok & (dsum(r * r) <= tp * tp)
     return ok
@@ -220,6 +218,6 @@ def errors(cfg, T, Tt):
     pos, rot = pose_errors(T[:k], Tt[:k])
     pos, rot = jnp.max(pos), jnp.max(rot)
     if cfg.com:
-        r = jnp.diagonal(Tt[k, :3, :3]) * (T[k, :3, 3] - Tt[k, :3, 3])
+        r = _com_rows(T[k, :3, 3], Tt[k])
         pos = jnp.maximum(pos, jnp.sqrt(dsum(r * r)))
     return pos, rot

@@ -289,17 +289,7 @@ def _pack_whole_body(cfg: SolverConfig, T, com, lead_tips):
     if is_concrete(c) and np.isinf(np.asarray(c)).any():
         raise ValueError("com contains infinite values (NaN components are free; the others "
                          "must be finite)")
-    if xp is np:
-        with np.errstate(invalid="ignore"):
-            m = np.isfinite(c).astype(T.dtype)
-        cd = np.where(m > 0, c, 0.0).astype(T.dtype)
-        frame = np.zeros(lead + (1, 4, 4), T.dtype)
-        idx = np.arange(3)
-        frame[..., 0, idx, idx] = m
-        frame[..., 0, :3, 3] = cd
-        frame[..., 0, 3, 3] = 1.0
-    else:
-        frame = frames.com_target_frame(c, T.dtype)[..., None, :, :]
+    frame = frames.com_target_frame(c, T.dtype, xp)[..., None, :, :]
     return xp.concatenate([T, frame], axis=-3), lead
 
 
