@@ -26,6 +26,8 @@ tool, task points) can change without recompiling anything.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import operator
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
@@ -94,6 +96,8 @@ class Chain:
     coms: Any = None
 
     # ------------------------------------------------------------------ derived structure
+    # (computed once per chain object from its static fields: an entry point asks for them on
+    # every call, and a single-pose solve should not pay a Python loop over the rows each time)
     @property
     def n_rows(self) -> int:
         """Number of rows (joints including fixed ones)."""
@@ -103,19 +107,19 @@ class Chain:
         """True when ``row`` follows another row (a mimic joint, not a variable)."""
         return bool(self.mimic_rows) and self.mimic_rows[row] >= 0
 
-    @property
+    @functools.cached_property
     def has_mimic(self) -> bool:
         return any(r >= 0 for r in self.mimic_rows)
 
     def _is_var(self, row: int) -> bool:
         return self.kinds[row] != FIXED and not self.is_mimic(row)
 
-    @property
+    @functools.cached_property
     def dof(self) -> int:
         """Number of independent (revolute or prismatic, not mimic) joints: the length of q."""
         return sum(self._is_var(i) for i in range(self.n_rows))
 
-    @property
+    @functools.cached_property
     def q_index(self) -> tuple:
         """For each row, the index into ``q`` of the variable that drives it: its own, its
         leader's for a mimic row, ``-1`` for fixed rows."""
@@ -126,12 +130,12 @@ class Chain:
         return tuple(own[self.mimic_rows[i]] if self.is_mimic(i) else own[i]
                      for i in range(self.n_rows))
 
-    @property
+    @functools.cached_property
     def active_joint_names(self) -> tuple:
         """Names of the independent joints, in ``q`` order (mimic joints are not listed)."""
         return tuple(n for i, n in enumerate(self.joint_names) if self._is_var(i))
 
-    @property
+    @functools.cached_property
     def active_kinds(self) -> tuple:
         """Kinds of the independent joints, in ``q`` order."""
         return tuple(k for i, k in enumerate(self.kinds) if self._is_var(i))
@@ -140,7 +144,7 @@ class Chain:
     def n_ee(self) -> int:
         return len(self.ee_rows)
 
-    @property
+    @functools.cached_property
     def is_serial(self) -> bool:
         """True when every row's parent is the row before it."""
         return all(p == i - 1 for i, p in enumerate(self.parents))
@@ -370,9 +374,12 @@ class _Label:
         return 0
 
 
+_DATA_OF = operator.attrgetter(*_DATA_FIELDS)
+_META_OF = operator.attrgetter(*_META_FIELDS)
+
+
 def _flatten(c: Chain):
-    children = tuple(getattr(c, f) for f in _DATA_FIELDS)
-    return children, (_Label(c.name),) + tuple(getattr(c, f) for f in _META_FIELDS)
+    return _DATA_OF(c), (_Label(c.name),) + _META_OF(c)
 
 
 def _unflatten(aux, children):

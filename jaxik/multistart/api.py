@@ -17,7 +17,7 @@ from ..chain import Chain
 from ..memo import count_trace
 from ..solvers import lm
 from ..solvers.config import SolverConfig
-from ..solvers.inputs import check_int, is_concrete, prepare, run_dtype
+from ..solvers.inputs import check_int, clean_targets, is_concrete, prepare, run_dtype
 from ..solvers.result import IKResult
 from .engine import run_plan
 from .entry import differentiable, on_device, pool_call, shape_result
@@ -77,6 +77,7 @@ class _Call(NamedTuple):
     ri: object
     ipt: object
     q_given: bool        # the caller gave q0 (a restart stage then starts trial 0 there)
+    raw: bool = False    # T checked but not cleaned: the restart pool cleans it in its program
 
 
 def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
@@ -90,13 +91,18 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
         raise ValueError("q0: the kdtree strategy takes its starts from the seed bank; pass "
                          "q0=None")
     T, q, cfg, lead = prepare(chain, T_target, q0, config, overrides, com, every_tip,
-                              default_solver)
+                              default_solver, defer_clean=True)
     if T.ndim == 4 and (plan.uses_kdtree or plan.uses_analytic):
         raise ValueError(f"seeds={seeds!r}: the kdtree and analytic strategies start from one "
                          f"end-effector's pose; a whole-body task (several tips or com=) takes "
                          f"the restart strategy (the default) or random starts")
     if seeds is None and lm.differs_from_default(cfg) is None:
         plan = parse_plan(DEFAULT_SEEDS)
+    # concrete single-frame targets: the restart pool cleans them inside its compiled program
+    # (one small fused computation, where numpy on the host costs a hundred array calls)
+    raw = plan.is_restart and T.ndim == 3 and isinstance(T, np.ndarray)
+    if not raw and isinstance(T, np.ndarray) and T.ndim == 3:
+        T = clean_targets(T)
     given = q0 is not None
     if plan.uses_restart:
         if bank is not None and not plan.uses_kdtree:
@@ -109,7 +115,7 @@ def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_p
             raise ValueError("iters_per_trial: the restart strategy's trials run up to "
                              "config.max_iters iterations each; pass max_iters= instead")
         return _Call(plan, T, q if given else None, cfg, lead, None, None, seed, None, None,
-                     given)
+                     given, raw)
     ipt = _scalar_arg(iters_per_trial, "iters_per_trial", 1, allow_none=True)
     if plan.uses_kdtree:
         index = as_index(chain, bank, cfg.ee)
@@ -186,7 +192,8 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
         return shape_result(jax.tree_util.tree_map(jnp.asarray,
                                              empty_result((0,), chain.dof, T.dtype)), lead)
     if c.plan.is_restart:
-        return pool_call(chain, c.cfg, T, c.q, c.seed, c.plan.stages[0].k, tuple(lead))
+        return pool_call(chain, c.cfg, T, c.q, c.seed, c.plan.stages[0].k, tuple(lead),
+                         clean=c.raw)
     args = (c.cfg, c.q, c.index, c.rbank, jnp.asarray(c.seed, jnp.int32),
             jnp.asarray(c.ri, jnp.int32), jnp.asarray(c.ipt, jnp.int32))
     plan, rq0 = c.plan, c.q_given
@@ -280,7 +287,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
         k = plan.stages[0].k
 
         def piece(a, b):
-            r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, k)
+            r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, k,
+                          clean=c.raw)
             return jax.tree_util.tree_map(np.asarray, r)   # waits for the result
 
         bounds = pieces(N, step, len(slots))

@@ -14,7 +14,7 @@ from ..compile_options import jit
 from ..memo import ObjectMemo, count_trace
 from ..solvers import frames
 from ..solvers.implicit import implicit_solve
-from ..solvers.inputs import bucket_size, is_concrete
+from ..solvers.inputs import bucket_size, is_concrete, sanitize_targets
 from ..solvers.result import IKResult
 from .pool import lanes_for, pool_solve
 from .pool_bank import cached_bank
@@ -46,12 +46,16 @@ def on_device(chain: Chain) -> Chain:
     return DEVICE_CHAINS.put(chain, (), dev)
 
 
-@jit(static_argnames=("trials", "lanes", "bucket", "lead"))
+@jit(static_argnames=("trials", "lanes", "bucket", "lead", "clean"))
 def pool_entry(chain, cfg, T, q, bank, seed, n, *, trials: int, lanes: int, bucket: int,
-               lead: tuple):
+               lead: tuple, clean: bool = False):
     """Pad the targets to ``bucket``, run the pool on the first ``n`` (the rest are padding),
-    cut to ``T``'s length and reshape to ``lead``: one program per call."""
+    cut to ``T``'s length and reshape to ``lead``: one program per call. ``clean``: the
+    targets are checked but not yet cleaned (:func:`jaxik.solvers.inputs.sanitize_targets`
+    runs here, first)."""
     count_trace("multistart.entry")
+    if clean:
+        T = sanitize_targets(T)[0]
     N = T.shape[0]
     valid = jnp.arange(bucket) < n
     if bucket != N:
@@ -80,9 +84,10 @@ def pad_rows(a, rows: int, fill):
     return np.concatenate([a, pad])
 
 
-def pool_call(chain, cfg, T, q, seed, trials: int, lead=None) -> IKResult:
+def pool_call(chain, cfg, T, q, seed, trials: int, lead=None, clean: bool = False) -> IKResult:
     """The restart pool (``trials`` per target) on ``T`` (N, 4, 4), padded to a power of
-    two, results shaped ``lead`` (default ``(N,)``). Concrete targets are padded on the host,
+    two, results shaped ``lead`` (default ``(N,)``). ``clean``: concrete targets checked but
+    not yet cleaned, cleaned inside the compiled program. Concrete targets are padded on the host,
     so every batch size of a bucket runs the bucket's one compiled program; traced inputs are
     padded inside the caller's trace and go through :func:`differentiable`."""
     N = T.shape[0]
@@ -96,12 +101,15 @@ def pool_call(chain, cfg, T, q, seed, trials: int, lead=None) -> IKResult:
     if (_stored(chain) or is_concrete(chain)) and is_concrete(T, q, cfg, seed):
         if B == N:
             return pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
-                              lanes=lanes_for(B), bucket=B, lead=lead)
+                              lanes=lanes_for(B), bucket=B, lead=lead, clean=clean)
         T = pad_rows(T, B, np.asarray(frames.identity_target(cfg, T.dtype)))
         q = None if q is None else pad_rows(q, B, 0.0)
         res = pool_entry(chain, cfg, T, q, bank, seed, np.int32(N), trials=k,
-                         lanes=lanes_for(B), bucket=B, lead=(B,))
+                         lanes=lanes_for(B), bucket=B, lead=(B,), clean=clean)
         return cut_rows(res, n=N, lead=lead)
+
+    if clean:   # the implicit derivative reads the cleaned targets
+        T = sanitize_targets(T)[0]
 
     def forward(ch, TT, aux):
         c, qq, bk, sd = aux

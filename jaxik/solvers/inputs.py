@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..memo import Memo
+from ..memo import Memo, ObjectMemo
 from ..chain import Chain
 from ..metrics import MultiFrame
 from ..metrics.success import check_tolerances
@@ -25,7 +25,7 @@ from .config import SolverConfig, make_config
 from .residual import metric_size
 
 __all__ = ["ORTHONORMAL_TOL", "check_targets", "sanitize_targets", "orthonormalize",
-           "default_q0", "prepare", "is_concrete", "check_int", "run_dtype", "bucket_size"]
+           "default_q0", "prepare", "clean_targets", "is_concrete", "check_int", "run_dtype", "bucket_size"]
 
 #: largest |R^T R - I| (and |last row - (0, 0, 0, 1)|) accepted in a target; rotations within
 #: it are replaced by the nearest rotation matrix
@@ -68,6 +68,7 @@ def orthonormalize(R, iterations: int = 3, xp=jnp):
 
 
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+_EYE3, _LAST_ROW = np.eye(3), np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def _orthonormalize_np(R, iterations):
@@ -178,15 +179,16 @@ def check_targets(T_target, name: str = "T_target"):
         raise ValueError(f"{name} must have shape (..., 4, 4), got shape {tuple(T.shape)}")
     if is_concrete(T) and T.size:
         A = np.asarray(T, dtype=np.float64)
-        finite = np.isfinite(A).all(axis=(-2, -1))
-        if not finite.all():
+        if not np.isfinite(A).all():
+            finite = np.isfinite(A).all(axis=(-2, -1))
             idx = tuple(int(i) for i in np.argwhere(~finite)[0])
             raise ValueError(f"{name} contains NaN or infinite values (first bad target at "
                              f"index {idx})")
+        # a few numpy calls whatever the batch (a single pose pays their fixed cost only)
         R = A[..., :3, :3]
-        err = np.abs(np.einsum("...ji,...jk->...ik", R, R) - np.eye(3)).max(axis=(-2, -1))
+        err = np.abs(np.matmul(np.swapaxes(R, -1, -2), R) - _EYE3).max(axis=(-2, -1))
         det = np.linalg.det(R)
-        bottom = np.abs(A[..., 3, :] - np.array([0, 0, 0, 1.0])).max(axis=-1)
+        bottom = np.abs(A[..., 3, :] - _LAST_ROW).max(axis=-1)
         bad = (err > ORTHONORMAL_TOL) | (det <= 0) | (bottom > ORTHONORMAL_TOL)
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -205,8 +207,16 @@ def default_q0(chain: Chain):
         lo = jnp.where(jnp.isfinite(chain.lower), chain.lower, -np.pi)
         hi = jnp.where(jnp.isfinite(chain.upper), chain.upper, np.pi)
         return lo + 0.3 * (hi - lo)
-    lo, hi = chain.nominal_limits()
-    return lo + 0.3 * (hi - lo)
+    hit = _Q0.get(chain)
+    if hit is None:
+        lo, hi = chain.nominal_limits()
+        hit = _Q0.put(chain, (), lo + 0.3 * (hi - lo))
+        hit.flags.writeable = False
+    return hit
+
+
+#: the reference start of concrete chains, per chain object
+_Q0 = ObjectMemo(64)
 
 
 _VALID = Memo(256)
@@ -294,12 +304,15 @@ def _pack_whole_body(cfg: SolverConfig, T, com, lead_tips):
 
 
 def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=False,
-            default_solver=False):
+            default_solver=False, defer_clean=False):
     """Validate and convert the inputs of an IK entry point.
 
     Returns ``(T (N,4,4) cleaned, q0 (N,dof), cfg (cast to the targets' dtype), lead)``; for
     a whole-body task (several tips, ``com``: :mod:`jaxik.solvers.frames`) ``T`` is the
-    ``(N, F, 4, 4)`` stack of the tips' targets and the centre-of-mass frame. ``every_tip``:
+    ``(N, F, 4, 4)`` stack of the tips' targets and the centre-of-mass frame.
+    ``defer_clean``: concrete single-frame targets come back checked but not yet cleaned (a
+    host array; the caller runs :func:`sanitize_targets` on them, inside its compiled
+    program or with :func:`clean_targets`). ``every_tip``:
     a chain with several end-effectors solves all of them unless ``ee`` says otherwise;
     ``default_solver``: the caller gave no config (see :func:`_whole_body_config`)."""
     if not isinstance(chain, Chain):
@@ -350,9 +363,15 @@ def prepare(chain: Chain, T_target, q0, config, overrides, com=None, every_tip=F
         bad = ~(tx.all(tx.isfinite(tips), axis=(-3, -2, -1)))
         T = tx.concatenate([tips, T[:, k:]], axis=1) if cfg.com else tips
         T = tx.where(bad[:, None, None, None], np.nan, T).astype(dtype)
-    elif N:
+    elif N and not (defer_clean and isinstance(T, np.ndarray)):
         T, _ = sanitize_targets(T)
     return T, q0.reshape((N, chain.dof)), cfg, lead
+
+
+def clean_targets(T):
+    """The cleaned targets of :func:`sanitize_targets` (for targets :func:`prepare` left
+    uncleaned with ``defer_clean``)."""
+    return sanitize_targets(T)[0] if T.shape[0] else T
 
 
 def bucket_size(n: int) -> int:

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 from ..chain import Chain
 from ..kinematics import jacobian_lane
+from ..memo import ObjectMemo
 from ..rotations import quat_from_matrix
 from ..rotations.so3 import log_from_quat
 from .choices import CLOSED_FORM_METRIC
@@ -68,8 +69,9 @@ def differs_from_default(cfg: SolverConfig) -> str | None:
     hashable configs."""
     try:
         hash(cfg)
-    except TypeError:
-        return _differs(cfg)
+    except TypeError:   # array leaves (a cast config): remembered per config object
+        hit = _DIFFERS.get(cfg, (), _MISSING)
+        return _DIFFERS.put(cfg, (), _differs(cfg)) if hit is _MISSING else hit
     return _differs_once(cfg)
 
 
@@ -94,6 +96,8 @@ def _differs(cfg: SolverConfig) -> str | None:
 
 
 _differs_once = functools.lru_cache(maxsize=256)(_differs)
+_DIFFERS = ObjectMemo(64)
+_MISSING = object()
 
 
 def _log(R):
