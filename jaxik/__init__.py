@@ -1,7 +1,7 @@
 """jaxik: batched inverse kinematics for serial and tree-structured manipulators in JAX."""
 
-from . import (analytic, cache, control, distributed, kdtree, metrics, multistart, reach,
-               rotations, stream)
+from . import (analytic, cache, collision, control, distributed, kdtree, metrics, multistart,
+               reach, rotations, stream)
 from .chain import Chain, JointSpec
 from .robots import load_robot, robot_info, robot_names
 from .multistart import (DEFAULT_SEEDS, RECOMMENDED_CONFIG, RECOMMENDED_SEEDS, multistart_solve,
@@ -30,6 +30,7 @@ __version__ = "0.1.0"
 __all__ = [
     "analytic",
     "cache",
+    "collision",
     "enable_compilation_cache",
     "control",
     "track",

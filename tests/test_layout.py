@@ -1,4 +1,4 @@
-"""The package's shape: imports run one way (compile_options, rotations -> chain -> kinematics -> metrics ->
+"""The package's shape: imports run one way (compile_options, rotations -> chain -> kinematics -> collision -> metrics ->
 solvers -> implicit, analytic -> multistart -> control, distributed -> stream -> reach -> dispatch -> cli), no cycles, no module imports another's private names, and no
 module is over 400 lines (one concept per file)."""
 
@@ -9,7 +9,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxik"
 
 #: floor of each top-level part; a module may import its own floor or lower ones
 FLOORS = {"compile_options": 0, "cache": 0, "memo": 0, "rotations": 0, "transforms": 0, "joints": 1, "dh": 1, "chain": 1, "urdf": 1, "urdf_tree": 1, "assemble": 1, "floating": 1,
-          "robots": 1, "kinematics": 2, "com": 2, "kdtree": 3, "metrics": 3, "solvers": 4,
+          "robots": 1, "kinematics": 2, "com": 2, "collision": 2.5, "kdtree": 3, "metrics": 3, "solvers": 4,
           "implicit": 4.5, "analytic": 4.5, "multistart": 5, "control": 5.5,
           "distributed": 5.5, "stream": 5.6, "reach": 5.65, "dispatch": 5.7, "cli": 6, "": 7}
 

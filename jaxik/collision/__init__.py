@@ -1,0 +1,22 @@
+"""Collision models and signed distances (docs/collision.md).
+
+* :func:`from_urdf` -> :class:`CollisionModel`: spheres per link fitted to the URDF's
+  ``<collision>`` geometry so that they contain it (primitives exactly, meshes through
+  ``trimesh``), and the link pairs checked for self-collision (adjacent, SRDF-disabled and
+  never-touching pairs dropped); :meth:`CollisionModel.save` / :func:`load` (JSON);
+* :class:`World`: spheres, boxes, capsules and planes, optionally one world per target;
+* :func:`distance` / :func:`distances`: the smallest signed distance and the per-pair values,
+  pure jax, batched over ``q``, differentiable.
+
+The package sits on the kinematics floor (it uses forward kinematics, nothing above it).
+"""
+
+from .build import from_urdf
+from .distance import (Distances, distance, distances, distances_lane, sphere_box,
+                       sphere_capsule, sphere_centres, sphere_plane, sphere_sphere)
+from .model import CollisionModel, load
+from .world import World
+
+__all__ = ["from_urdf", "CollisionModel", "load", "World", "distance", "distances",
+           "distances_lane", "Distances", "sphere_centres", "sphere_sphere", "sphere_box",
+           "sphere_capsule", "sphere_plane"]

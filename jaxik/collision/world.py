@@ -1,0 +1,141 @@
+"""The world the robot must not touch: spheres, oriented boxes, capsules and planes, a pytree.
+
+Every part is optional. All arrays of a world share one leading batch shape (``()`` for one
+world for every configuration, ``(N,)`` for one world per target, broadcast against ``q``'s
+leading axes by :func:`jaxik.collision.distance`):
+
+* ``spheres=(centres (..., S, 3), radii (..., S))``;
+* ``boxes=(centres (..., B, 3), half_extents (..., B, 3), rotations (..., B, 3, 3))``: a box's
+  axes are the rotation's columns in the world frame;
+* ``capsules=(a (..., C, 3), b (..., C, 3), radii (..., C))``: the points within ``radius`` of
+  the segment ``a -> b``;
+* ``planes=(normals (..., P, 3), offsets (..., P))``: the obstacle is the half-space
+  ``n . x < offset`` (free side where ``n . x >= offset``; normals are normalised here).
+
+The objects are numbered in that order (spheres, boxes, capsules, planes) in
+:func:`jaxik.collision.distances`' ``world`` values. Values are checked where they are concrete
+(not inside a caller's ``jit``): shapes, finite numbers, radii and half extents >= 0,
+rotations orthonormal with determinant +1 (to 1e-5), normals non-zero.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["World"]
+
+_PARTS = {"spheres": (("centres", 1), ("radii", 0)),
+          "boxes": (("centres", 1), ("half_extents", 1), ("rotations", 2)),
+          "capsules": (("a", 1), ("b", 1), ("radii", 0)),
+          "planes": (("normals", 1), ("offsets", 0))}
+
+
+def _concrete(x):
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _part(name, value):
+    """``value`` as a tuple of arrays, shapes checked; None stays None."""
+    if value is None:
+        return None
+    fields = _PARTS[name]
+    if not isinstance(value, (tuple, list)) or len(value) != len(fields):
+        raise ValueError(f"{name} must be a tuple ({', '.join(f for f, _ in fields)}), got "
+                         f"{type(value).__name__}")
+    arrs = []
+    for (f, nd), v in zip(fields, value):
+        a = v if isinstance(v, jax.Array) else np.asarray(v, np.float64) \
+            if not isinstance(v, np.ndarray) else v
+        if np.dtype(a.dtype).kind not in "biuf":
+            raise ValueError(f"{name} {f} must hold real numbers, got dtype {a.dtype}")
+        tail = (3,) * nd
+        if a.ndim < 1 + nd or tuple(a.shape[a.ndim - nd:]) != tail:
+            want = "(..., n" + "".join(f", {t}" for t in tail) + ")"
+            raise ValueError(f"{name} {f} must have shape {want}, got {tuple(a.shape)}")
+        arrs.append(a)
+    lead = [a.shape[:a.ndim - nd] for a, (_, nd) in zip(arrs, fields)]
+    if any(s != lead[0] for s in lead):
+        raise ValueError(f"{name}: {', '.join(f for f, _ in fields)} must agree in their "
+                         f"leading shape (..., n), got {[tuple(s) for s in lead]}")
+    for a, (f, nd) in zip(arrs, fields):
+        if not _concrete(a):
+            continue
+        x = np.asarray(a, np.float64)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{name} {f} contains NaN or infinite values")
+        if f in ("radii", "half_extents") and np.any(x < 0):
+            raise ValueError(f"{name} {f} must be >= 0, got a minimum of {x.min()}")
+        if f == "rotations":
+            err = np.abs(np.swapaxes(x, -1, -2) @ x - np.eye(3)).max(initial=0.0)
+            det = np.linalg.det(x) if x.size else np.ones(1)
+            if err > 1e-5 or np.any(det < 0):
+                raise ValueError(f"{name} rotations must be orthonormal with determinant +1 "
+                                 f"(largest |R^T R - I| = {err:.2g})")
+        if f == "normals" and x.size and np.min(np.linalg.norm(x, axis=-1)) < 1e-12:
+            raise ValueError(f"{name} normals must be non-zero vectors")
+    return tuple(arrs)
+
+
+class World:
+    """Obstacles (see the module docstring). ``World(spheres=..., boxes=..., capsules=...,
+    planes=...)``; ``world.batch_shape`` is the leading shape shared by its arrays."""
+
+    __slots__ = ("spheres", "boxes", "capsules", "planes")
+
+    def __init__(self, spheres=None, boxes=None, capsules=None, planes=None):
+        parts = dict(spheres=_part("spheres", spheres), boxes=_part("boxes", boxes),
+                     capsules=_part("capsules", capsules), planes=_part("planes", planes))
+        if parts["planes"] is not None:
+            n, d = parts["planes"]
+            norm = jnp.linalg.norm(jnp.asarray(n), axis=-1, keepdims=True)
+            parts["planes"] = (jnp.asarray(n) / norm, d) if not _concrete(n) else \
+                (np.asarray(n, np.float64) / np.asarray(norm), d)
+        shapes = {k: tuple(v[0].shape[:-2]) for k, v in parts.items() if v is not None}
+        if len(set(shapes.values())) > 1:
+            raise ValueError(f"the world's parts must share one leading batch shape, got "
+                             f"{shapes}")
+        for k, v in parts.items():
+            object.__setattr__(self, k, v)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("a World is immutable; build a new one")
+
+    @property
+    def batch_shape(self) -> tuple:
+        for k in _PARTS:
+            v = getattr(self, k)
+            if v is not None:
+                return tuple(v[0].shape[:-2])
+        return ()
+
+    def counts(self) -> dict:
+        """Number of objects of each kind."""
+        return {k: (0 if getattr(self, k) is None else int(getattr(self, k)[0].shape[-2]))
+                for k in _PARTS}
+
+    @property
+    def n_objects(self) -> int:
+        return sum(self.counts().values())
+
+    def __repr__(self) -> str:
+        c = ", ".join(f"{k}={n}" for k, n in self.counts().items() if n)
+        return f"World({c or 'empty'}, batch_shape={self.batch_shape})"
+
+
+def _flatten(w: World):
+    present = tuple(k for k in _PARTS if getattr(w, k) is not None)
+    return tuple(getattr(w, k) for k in present), present
+
+
+def _unflatten(present, children):
+    w = object.__new__(World)
+    for k in _PARTS:
+        object.__setattr__(w, k, None)
+    for k, v in zip(present, children):
+        object.__setattr__(w, k, tuple(v))
+    return w
+
+
+jax.tree_util.register_pytree_node(World, _flatten, _unflatten)
