@@ -415,3 +415,27 @@ def test_float32_answers_are_within_the_exact_limits():
     assert ok.mean() > 0.9
     inside = (q[:, lim] >= chain.lower[lim]) & (q[:, lim] <= chain.upper[lim])
     assert inside[ok].all()
+
+
+def test_lane_count_changes_no_answer_and_small_pools_run_fewer_lanes_than_targets():
+    """lanes_for gives a pool about a quarter as many lanes as targets (a small batch is
+    mostly its hard tail); the answer is that of any other lane count (the same trials,
+    starts and iterations per target, whichever lane runs them; ``q`` to the last bits that
+    programs for other lane widths may round differently)."""
+    assert [pool.lanes_for(n) for n in (1, 2, 8, 32, 128, 512, 2048, 8192)] == \
+        [1, 1, 2, 8, 32, 128, 256, 256]
+    chain = jaxik.load_robot("puma")
+    T = _targets(chain, 12, 311)
+    T[3, :3, 3] += 3.0                     # unreachable: all trials, best failed one returned
+    cfg = jaxik.DEFAULT_CONFIG.cast(jnp.float64)
+    args = (chain, cfg, jnp.asarray(T), jnp.ones(12, bool), jnp.int32(0), 16)
+    ref = pool.pool_solve(*args, lanes=2)
+    other = pool.pool_solve(*args, lanes=16)
+    for name, x, y in zip(ref._fields, ref, other):
+        if name in ("q", "pos_err", "rot_err", "residual_norm"):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=0, atol=1e-12,
+                                       err_msg=name)
+        else:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+    assert not bool(ref.success[3]) and int(ref.n_trials[3]) == 16
+    assert np.asarray(ref.success)[np.arange(12) != 3].all()

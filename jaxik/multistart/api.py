@@ -286,14 +286,19 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
         on_device(chain)
         k = plan.stages[0].k
 
+        bounds = pieces(N, step, len(slots))
+        # one piece on the default device: its result is the answer as it is (on the device)
+        whole = len(bounds) == 1 and devices is None
+
         def piece(a, b):
             r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, k,
                           clean=c.raw)
-            return jax.tree_util.tree_map(np.asarray, r)   # waits for the result
+            return r if whole else jax.tree_util.tree_map(np.asarray, r)  # waits for it
 
-        bounds = pieces(N, step, len(slots))
         state["running"] = min(N, step * len(slots))
     else:
+        whole = False
+
         def piece(a, b):
             runner = HostRunner(chain, c.ri, on_round=lambda d: report(d["running"]))
             r = run_plan(runner, chain, cfg, T[a:b], q[a:b], plan, index=c.index, seed=seed,
@@ -307,9 +312,12 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     parts = run_pieces(bounds, piece, slots, finished)
     if progress is True:
         print(file=sys.stderr)
+    if whole:
+        return shape_result(parts[0], lead)
     # device_put, not jnp.asarray: in this jax, jnp.asarray of a host array compiles a small
-    # copy program per new shape and dtype (four for one result, ~60 ms on a first call)
-    out = jax.tree_util.tree_map(lambda *a: jax.device_put(np.concatenate(a)), *parts)
+    # copy program per new shape and dtype (four for one result, ~60 ms on a first call); and
+    # of the whole result at once (one call measured half the time of one per field)
+    out = jax.device_put(jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts))
     return shape_result(out, lead)
 
 
