@@ -247,7 +247,7 @@ def test_batch_shapes_jit_vmap_and_no_recompile(panda):
     f = jax.jit(jax.vmap(lambda x: col.distance(chain, panda, x)))
     np.testing.assert_allclose(f(q.reshape(6, -1)), d.reshape(-1), atol=1e-12)
     col.distance(chain, panda, q)
-    dmod = sys.modules["jaxik.collision.distance"]
+    dmod = sys.modules["jaxik.collision.signed_distance"]
     before = dmod._distances_core._cache_size()
     bigger = col.CollisionModel(panda.centres, np.asarray(panda.radii) + 0.01,
                                 panda.link_names, panda.frames, panda.sphere_link, panda.pairs)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..chain import Chain
-from .distance import distances
+from .signed_distance import distances
 from .fit import fit_link, load_shapes
 from .model import CollisionModel
 from .pairs import candidate_pairs, sampled_rates

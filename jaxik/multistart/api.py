@@ -16,6 +16,7 @@ import numpy as np
 from ..chain import Chain
 from ..memo import count_trace
 from ..solvers import lm
+from ..solvers.collision_task import task_override
 from ..solvers.config import SolverConfig
 from ..solvers.inputs import check_int, clean_targets, is_concrete, prepare, run_dtype
 from ..solvers.result import IKResult
@@ -81,7 +82,8 @@ class _Call(NamedTuple):
 
 
 def _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-            overrides, com=None) -> _Call:
+            overrides, com=None, collision=None, world=None, margin=0.0) -> _Call:
+    overrides = dict(overrides, **task_override(chain, collision, world, margin))
     # no SolverConfig given: a chain with several end-effectors solves all of them at once
     every_tip = config is None or isinstance(config, str)
     default_solver = config is None
@@ -138,7 +140,7 @@ def _solve_core(chain, cfg, T, q0, index, rbank, seed, ri, ipt, *, plan: Plan,
 
 def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = None, *,
           seeds: str | None = None, bank=None, seed=0, round_iters=5, iters_per_trial=None,
-          com=None, **overrides) -> IKResult:
+          com=None, collision=None, world=None, margin=0.0, **overrides) -> IKResult:
     """Solve inverse kinematics for target poses ``T_target`` of shape ``(..., 4, 4)``.
 
     Whole-body tasks (:mod:`jaxik.solvers.frames`, docs/whole-body.md): a chain with several
@@ -148,6 +150,14 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     (:func:`jaxik.center_of_mass`), NaN components free (``[x, y, nan]``: its ground
     projection). Success then needs every tip and the constrained CoM components within the
     tolerances; ``pos_err``/``rot_err`` are the largest over them.
+
+    Collision-aware IK (docs/collision.md): ``collision`` a
+    :class:`jaxik.collision.CollisionModel` of this chain, ``world`` a
+    :class:`jaxik.collision.World` (one for all targets) or None, ``margin`` metres >= 0:
+    success also needs every checked pair of the robot's spheres and every sphere-obstacle
+    pair ``margin`` apart, judged again at the returned configuration; the restart pool's
+    first starts are collision-free; a target whose pose is reached only in collision
+    returns ``success=False``, ``status == Status.IN_COLLISION`` and that configuration.
 
     ``q0``: start configuration(s), ``(dof,)`` or ``(..., dof)`` broadcasting to the targets
     (default the thesis's ``q_l + 0.3 (q_h - q_l)``, 6.1.11). ``config``: a
@@ -186,7 +196,7 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-                overrides, com)
+                overrides, com, collision, world, margin)
     T, lead = c.T, c.lead
     if T.shape[0] == 0:
         return shape_result(jax.tree_util.tree_map(jnp.asarray,
@@ -210,7 +220,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                 bank=None, seed: int = 0, round_iters: int = 5,
                 iters_per_trial: int | None = None, chunk_size: int | None = None,
                 progress=False, workers: int | None = None,
-                devices=None, com=None, **overrides) -> IKResult:
+                devices=None, com=None, collision=None, world=None, margin=0.0,
+                **overrides) -> IKResult:
     """Solve many targets (10^4 - 10^6) with host scheduling: the same arguments as
     :func:`solve` (see there).
 
@@ -245,7 +256,7 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
-                overrides, com)
+                overrides, com, collision, world, margin)
     plan, T, q, cfg, lead, seed = c.plan, c.T, c.q, c.cfg, c.lead, c.seed
     if not is_concrete(T, q, cfg, seed, c.ri, c.ipt):
         raise ValueError("solve_batch schedules work on the host and cannot run under jit; "

@@ -53,7 +53,7 @@ from ..solvers.config import SolverConfig
 from ..solvers.driver import init_lane, lane_result, run_lane, start_point
 from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
-from .pool_bank import BANK_SIZE, bank_starts, make_bank, start_range
+from .pool_bank import BANK_SIZE, bank_starts, collision_free_bank, make_bank, start_range
 from .pool_lanes import ROUND_ITERS, empty_lanes, run_round
 
 __all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS"]
@@ -101,6 +101,7 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     elif bank_size:
         if bank is None:
             bank = make_bank(chain, seed, dtype, cfg.ee, bank_size)
+        bank = collision_free_bank(chain, cfg, bank)   # a collision constraint: free starts
         near = bank_starts(bank, Ts, min(BANK_TRIALS, bank[0].shape[0]), valid)
         near = near if near.ndim == 3 else near[:, None]
         first = near[:, 0]

@@ -16,11 +16,12 @@ import numpy as np
 from ..chain import PRISMATIC, REVOLUTE, Chain
 from ..kinematics import ee_pose_lane
 from ..memo import ObjectMemo
+from ..solvers import frames
 from ..solvers.problem import inward_limits
 from .hash_rng import mix, mix_np, random_start
 
 __all__ = ["BANK_SIZE", "ROT_WEIGHT", "make_bank", "host_bank", "cached_bank", "bank_starts",
-           "start_range"]
+           "start_range", "collision_free_bank"]
 
 #: configurations in the seed bank of trial 0
 BANK_SIZE = 1024
@@ -139,6 +140,24 @@ def cached_bank(chain: Chain, seed: int, dtype, ee: int = 0, bank_size: int = BA
     with jax.ensure_compile_time_eval():  # concrete arrays, even inside a caller's trace
         bank = host_bank(chain, seed, dtype, ee, bank_size)
     return _BANKS.put(chain, key, bank)
+
+
+#: added to the squared feature norm of a bank configuration in collision: it is never the
+#: nearest while a collision-free one exists (features are O(1))
+COLLIDING = 1e6
+
+
+def collision_free_bank(chain: Chain, cfg, bank):
+    """The bank with its configurations in collision (the config's collision constraint,
+    world included: :func:`jaxik.solvers.frames.clearance` below the margin) ranked behind
+    every collision-free one, so the first trials start collision-free. The same bank and
+    world for every target of a call: no target's starts depend on the others."""
+    if getattr(cfg, "collision", None) is None:
+        return bank
+    qb, Fb, nb = bank
+    dmin = jax.vmap(lambda q: frames.clearance(chain, cfg, q))(qb.astype(Fb.dtype))
+    free = dmin >= jnp.asarray(cfg.collision.margin).astype(dmin.dtype)
+    return qb, Fb, jnp.where(free, nb, nb + COLLIDING)
 
 
 def bank_starts(bank, T, k: int = 1, valid=None):

@@ -111,6 +111,11 @@ class SolverConfig:
         metric object (``jaxik.metrics.get("AxInPr(ijk)")``) for an orientation-only task.
         The metric's arrays (the weights of :class:`jaxik.metrics.Weighted`) are leaves of the
         config: new weights of the same shape never recompile.
+    collision: None, or a :class:`jaxik.solvers.collision_task.CollisionTask` (the entry
+        points build it from ``collision=``, ``world=``, ``margin=``): success then also needs
+        the robot's spheres ``margin`` clear of themselves and the world, and the residual
+        gains the constraint's hinge rows. Its arrays (sphere centres and radii, the world,
+        the margin) are leaves: new values never recompile.
 
     Array hyperparameters
     ---------------------
@@ -146,6 +151,7 @@ class SolverConfig:
     objectives: tuple = ()
     weight_cost: Any = None
     metric: Any = _DEFAULT_METRIC
+    collision: Any = None
     # ---- static choices
     method: str = _static("dls")
     damping: Any = _static(None)

@@ -255,18 +255,23 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
     dtype = T_target.dtype
     P = Problem(chain, cfg, dtype)
     valid, Tt = _target(T_target)
+    if cfg.collision is not None:
+        q, status, iterations = _pose_only(chain, cfg, P, Tt, valid, q, status, iterations)
     q = P.wrap_unlimited(q)
     T = frames.pose(chain, cfg, q)
     e = frames.residual(chain, cfg, P.metric, q, Tt)
     pos, rot = frames.errors(cfg, T, Tt)
     reached = frames.reached(cfg, P.parts, T, Tt, dtype) & valid
     inr = P.in_range(q)
-    success = reached & (inr | (not P.require))
+    posed = reached & (inr | (not P.require))
+    free = P.clear(frames.clearance(chain, cfg, q))
+    success = posed & free
     status = jnp.where(success, Status.SUCCESS,
                        jnp.where(status == Status.SUCCESS, Status.MAX_ITERATIONS, status))
     status = jnp.where(~success & reached & ~inr & ((status == Status.MAX_ITERATIONS) |
                                                     (status == Status.STALLED)),
                        Status.OUT_OF_RANGE, status)
+    status = jnp.where(posed & ~free, Status.IN_COLLISION, status)
     status = jnp.where(valid, status, Status.INVALID_TARGET).astype(jnp.int32)
     zero = jnp.zeros((), dtype)
     i32 = jnp.int32
@@ -276,6 +281,21 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
                     residual_norm=jnp.where(valid, jnp.sqrt(dsum(e * e)), zero),
                     status=status, trial=jnp.where(success, 0, -1).astype(i32),
                     n_trials=jnp.ones((), i32), stage=jnp.where(success, 0, -1).astype(i32))
+
+
+def _pose_only(chain, cfg, P, Tt, valid, q, status, iterations):
+    """A collision-constrained lane: the same solver without the constraint, from ``q`` (one
+    trial), so that a target whose pose is reachable only in collision is told apart
+    (:func:`lane_result` judges ``Status.IN_COLLISION`` at that configuration) from one not
+    reached at all. Its configuration is taken only where it reaches the pose (and may turn
+    out collision-free: then a success); elsewhere ``q`` and ``status`` stay. A lane whose
+    pose is already reached starts done (one evaluation, no iteration)."""
+    free_cfg = cfg.replace(collision=None)
+    s = init_lane(chain, free_cfg, Tt, q)
+    s = run_lane(chain, free_cfg, Tt, s._replace(done=s.done | ~valid))
+    take = valid & s.ok
+    return (jnp.where(take, s.q, q), status,
+            jnp.where(take, iterations + s.it, iterations))
 
 
 def solve_lane(chain: Chain, cfg: SolverConfig, T_target, q0) -> IKResult:

@@ -28,12 +28,13 @@ import numpy as np
 from ..com import com_and_jacobian_lane, com_lane
 from ..kinematics import ee_pose_lane
 from ..metrics.criteria import margined_tolerances
-from . import lm
+from . import collision_task, lm
 from .linalg import dsum
 from .residual import error_jacobian, pose_criterion, pose_errors
 
 __all__ = ["WHOLE_BODY_DEFAULTS", "is_whole_body", "tips", "n_frames", "target_shape", "identity_target", "pose",
-           "residual", "residual_of_frames", "residual_jacobian", "reached", "errors", "com_target_frame"]
+           "residual", "residual_of_frames", "residual_jacobian", "reached", "errors", "com_target_frame",
+           "clearance"]
 
 
 #: what the default solver changes for a whole-body task (``jaxik.solve(chain, T)`` with several
@@ -115,8 +116,31 @@ def pose(chain, cfg, q):
     return jnp.stack(Ts)
 
 
+def _task(cfg):
+    """The config's collision constraint (:mod:`.collision_task`), or None."""
+    return getattr(cfg, "collision", None)
+
+
+def clearance(chain, cfg, q):
+    """The smallest signed distance of the config's collision constraint at ``q`` (``inf``
+    without one): success needs it ``>= margin``."""
+    task = _task(cfg)
+    if task is None:
+        return jnp.asarray(jnp.inf, q.dtype)
+    return collision_task.clearance(chain, task, q)
+
+
 def residual(chain, cfg, metric, q, Tt):
-    """The residual at ``q`` (no Jacobian): for the optimisation-based methods' merit."""
+    """The residual at ``q`` (no Jacobian): for the optimisation-based methods' merit; a
+    collision constraint's rows (:mod:`.collision_task`) follow the pose rows."""
+    e = _pose_residual(chain, cfg, metric, q, Tt)
+    task = _task(cfg)
+    if task is None:
+        return e
+    return jnp.concatenate([e, collision_task.rows(chain, task, q, False)[0]])
+
+
+def _pose_residual(chain, cfg, metric, q, Tt):
     if not is_whole_body(cfg):
         return metric(ee_pose_lane(chain, q, cfg.ee), Tt)
     return residual_of_frames(cfg, metric, pose(chain, cfg, q), Tt)
@@ -132,11 +156,24 @@ def residual_of_frames(cfg, metric, T, Tt):
     return jnp.concatenate(rows)
 
 
-def residual_jacobian(chain, cfg, metric, q, Tt, closed_form: bool):
+def residual_jacobian(chain, cfg, metric, q, Tt, closed_form: bool, clearance: bool = False):
     """``(e, J_e, T, J6, pe2, th2)`` at ``q``: the residual, its Jacobian, the actual frames
     (:func:`pose`), the geometric Jacobians ((6, n), or (F, 6, n) with ``[dc/dq; 0]`` for the
     centre of mass) and, from the closed form, the squared position errors and rotation
-    angles (scalars, or (F,) arrays; None from autodiff)."""
+    angles (scalars, or (F,) arrays; None from autodiff). A collision constraint's rows and
+    their Jacobian follow the pose rows (:mod:`.collision_task`); ``clearance=True`` appends
+    the smallest signed distance (:func:`clearance`, ``inf`` without a constraint)."""
+    out = _pose_residual_jacobian(chain, cfg, metric, q, Tt, closed_form)
+    task = _task(cfg)
+    if task is None:
+        return out + (jnp.asarray(jnp.inf, q.dtype),) if clearance else out
+    r, Jr, dmin = collision_task.rows(chain, task, q, True)
+    out = (jnp.concatenate([out[0], r]), jnp.concatenate([out[1], Jr.astype(out[1].dtype)])) \
+        + tuple(out[2:])
+    return out + (dmin,) if clearance else out
+
+
+def _pose_residual_jacobian(chain, cfg, metric, q, Tt, closed_form: bool):
     if not is_whole_body(cfg):
         if closed_form:
             return lm.residual_jacobian(chain, q, Tt, cfg.ee)

@@ -144,8 +144,8 @@ class Problem:
         # _propose): with the identity map it is q itself
         q = x if cfg.joint_limits == "clamp" and not self.jm.mapped else self.q_of(x)
         a = self.jm.multipliers(x)
-        e, Je, T, J6, pe2, th2 = frames.residual_jacobian(self.chain, cfg, self.metric, q,
-                                                          T_target, self.closed_form)
+        e, Je, T, J6, pe2, th2, dmin = frames.residual_jacobian(
+            self.chain, cfg, self.metric, q, T_target, self.closed_form, clearance=True)
         J = Je * a[None, :] if self.jm.mapped else Je
         if self.obs:
             merit = 0.5 * dsum(e * e) + self.penalty(q)
@@ -158,8 +158,16 @@ class Problem:
         if closed is not None and cfg.criterion == "geodesic":
             reached = reached & jnp.isfinite(merit)
         inr = self.in_range(q)
-        ok = reached & (inr | (not self.require))
+        ok = reached & (inr | (not self.require)) & self.clear(dmin)
         return q, a, e, J, T, J6, merit, ok, inr
+
+    def clear(self, dmin):
+        """Whether the smallest signed distance ``dmin`` meets the collision constraint's
+        margin (True without a constraint)."""
+        task = self.cfg.collision
+        if task is None:
+            return jnp.ones((), bool)
+        return dmin >= jnp.asarray(task.margin).astype(self.dtype)
 
     def held(self, s):
         """The active set of the box constraints (``active_set=True``): joints at a limit

@@ -25,9 +25,10 @@ class Status:
     NUMERICAL_FAILURE = 3  #: a step produced non-finite values; last finite state returned
     INVALID_TARGET = 4     #: non-finite or non-rigid target or start (seen under a caller's jit)
     STALLED = 5            #: the stall exit ended the iterations (``SolverConfig.stall_exit``)
+    IN_COLLISION = 6       #: target pose reached (joints in range), but only in collision
 
     names = {0: "success", 1: "max_iterations", 2: "out_of_range", 3: "numerical_failure",
-             4: "invalid_target", 5: "stalled", -1: "running"}
+             4: "invalid_target", 5: "stalled", 6: "in_collision", -1: "running"}
 
     @classmethod
     def name_of(cls, codes) -> np.ndarray:

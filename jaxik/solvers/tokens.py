@@ -343,6 +343,8 @@ def render(cfg, strict: bool = True) -> str:
             fail(name, "has no token")
     if tuple(cfg.objectives) != ():
         fail("objectives", "have no token")
+    if getattr(cfg, "collision", None) is not None:
+        fail("collision", "has no token (pass collision= to the solver)")
     for name in ("damping_min", "damping_max", "manip_threshold", "stiffness", "max_step",
                  "gpm_gain", "learning_rate", "sdls_gamma_max", "stall_ratio", "stall_limit"):
         v = _number(cfg, name, strict)

@@ -25,10 +25,12 @@ import numpy as np
 
 from ..chain import Chain
 from ..kinematics import check_q, link_frames_lane
+from ..rotations import fsum_prod
 from .model import CollisionModel
 from .world import World
 
-__all__ = ["distance", "distances", "distances_lane", "sphere_centres", "Distances",
+__all__ = ["distance", "distances", "distances_lane", "row_distances_lane", "sphere_centres",
+           "Distances",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]
 
 
@@ -44,7 +46,8 @@ class Distances(NamedTuple):
 
 
 def _norm(v):
-    s = jnp.sum(v * v, axis=-1)
+    # fixed-order sums (jaxik.rotations.fsum): a lane's distances do not depend on the batch
+    s = fsum_prod(v, v, axis=-1)
     pos = s > 0
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
 
@@ -56,7 +59,7 @@ def sphere_sphere(c1, r1, c2, r2):
 
 def sphere_box(c, r, centre, half, R):
     """Signed distance from spheres ``(c (..., 3), r)`` to boxes (broadcasting)."""
-    p = jnp.einsum("...ji,...j->...i", R, c - centre)
+    p = fsum_prod(R, (c - centre)[..., :, None], axis=-2)      # R^T (c - centre)
     u = jnp.abs(p) - half
     return _norm(jnp.maximum(u, 0.0)) + jnp.minimum(jnp.max(u, axis=-1), 0.0) - r
 
@@ -64,15 +67,15 @@ def sphere_box(c, r, centre, half, R):
 def sphere_capsule(c, r, a, b, rc):
     """Signed distance from spheres to capsules (segment ``a -> b``, radius ``rc``)."""
     ab = b - a
-    L2 = jnp.sum(ab * ab, axis=-1)
-    t = jnp.sum((c - a) * ab, axis=-1) / jnp.where(L2 > 0, L2, 1.0)
+    L2 = fsum_prod(ab, ab, axis=-1)
+    t = fsum_prod(c - a, ab, axis=-1) / jnp.where(L2 > 0, L2, 1.0)
     t = jnp.clip(jnp.where(L2 > 0, t, 0.0), 0.0, 1.0)
     return _norm(c - (a + t[..., None] * ab)) - rc - r
 
 
 def sphere_plane(c, r, n, offset):
     """Signed distance from spheres to the half-spaces ``n . x < offset`` (``n`` unit)."""
-    return jnp.sum(c * n, axis=-1) - offset - r
+    return fsum_prod(c, n, axis=-1) - offset - r
 
 
 # ---------------------------------------------------------------------- static layout
@@ -120,7 +123,7 @@ def _sphere_centres_lane(chain, model, q, lay):
     R = jnp.stack([F[0] for F in frames])[slot]
     p = jnp.stack([F[1] for F in frames])[slot]
     c = jnp.asarray(model.centres).astype(q.dtype)
-    return jnp.einsum("sij,sj->si", R, c) + p
+    return fsum_prod(R, c[:, None, :], axis=-1) + p
 
 
 def _world_lane(X, r, world: World, dtype):
@@ -163,6 +166,50 @@ def distances_lane(chain: Chain, model: CollisionModel, q, world: World | None =
         world_d = jnp.zeros((model.n_links, 0), q.dtype)
     low = jnp.minimum(jnp.min(self_d, initial=inf), jnp.min(world_d, initial=inf))
     return Distances(low, self_d, world_d)
+
+
+def _first_min(d, axis):
+    """Index of the first minimum along ``axis`` (two plain reductions)."""
+    m = jnp.min(d, axis=axis, keepdims=True)
+    idx = jax.lax.broadcasted_iota(jnp.int32, d.shape, axis % d.ndim)
+    return jnp.min(jnp.where(d <= m, idx, d.shape[axis]), axis=axis)
+
+
+def row_distances_lane(chain: Chain, model: CollisionModel, q, world: World | None = None):
+    """The distances of one configuration ``q (dof,)``, one per *row*: each self-collision
+    pair (``model.pair_names`` order), then each (link, world object) (link-major), as
+    ``(n_pairs + n_links * n_objects,)``; ``inf`` for a link without spheres. The values are
+    :func:`distances_lane`'s; derivatives follow only each row's closest pair of spheres
+    (the choice is made on values with no derivative), so forward-mode autodiff costs a few
+    point distances per row, not the whole sphere-pair matrix: the rows a solver adds to its
+    residual (:mod:`jaxik.solvers.collision_task`)."""
+    lay = _layout(chain, model)
+    _, _, ia, ib, mask, il, lmask = lay
+    X = _sphere_centres_lane(chain, model, q, lay)
+    Xs = jax.lax.stop_gradient(X)
+    r = jnp.asarray(model.radii).astype(q.dtype)
+    inf = jnp.asarray(jnp.inf, q.dtype)
+    out = []
+    if model.pairs:
+        d = jnp.where(mask, sphere_sphere(Xs[ia], r[ia], Xs[ib], r[ib]), inf)
+        k = _first_min(d, 1)[:, None]
+        sa = jnp.take_along_axis(jnp.asarray(ia), k, axis=1)[:, 0]
+        sb = jnp.take_along_axis(jnp.asarray(ib), k, axis=1)[:, 0]
+        out.append(sphere_sphere(X[sa], r[sa], X[sb], r[sb]))
+    if world is not None and world.n_objects:
+        W = _world_lane(Xs, r, world, q.dtype)                        # (S, K)
+        K = W.shape[1]
+        Wl = jnp.where(lmask[..., None], W[il], inf)                  # (L, w, K)
+        k = _first_min(Wl, 1)                                         # (L, K)
+        s = jnp.take_along_axis(jnp.asarray(il), k, axis=1).reshape(-1)
+        Ws = _world_lane(X[s], r[s], world, q.dtype).reshape(model.n_links, K, K)
+        sel = jnp.asarray(np.eye(K, dtype=bool))
+        Wd = jnp.max(jnp.where(sel[None], Ws, -inf), axis=2)          # sphere (l, k) to k
+        has = jnp.asarray(lmask.any(axis=1))[:, None]
+        out.append(jnp.where(has, Wd, inf).reshape(-1))
+    if not out:
+        return jnp.zeros((0,), q.dtype)
+    return jnp.concatenate(out)
 
 
 def _check(chain, model, world):

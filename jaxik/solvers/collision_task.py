@@ -1,0 +1,134 @@
+"""The collision constraint of a solve: ``distance >= margin`` as extra residual rows.
+
+A :class:`CollisionTask` (the robot's sphere model, the world, the margin) rides in
+:attr:`jaxik.solvers.SolverConfig.collision` as array data: a new world, new radii or a new
+margin never recompile; the model's structure (links, spheres, pairs) and the world's object
+counts are the compiled shape. :mod:`jaxik.solvers.frames` appends :func:`rows` to the pose
+residual of every lane, so every runner and strategy solves with the same constraint.
+
+One row per self-collision pair of links and per (link, world object), with ``d`` the row's
+signed distance (:func:`jaxik.collision.row_distances_lane`, the closest sphere pair)::
+
+    r = sqrt(weight) * max(0, margin + activation - d)
+
+a hinge: zero (with a zero Jacobian row) wherever the pair is ``activation`` clear of the
+margin, so at such a solution the residual, its Jacobian and the pose precision are the pose
+task's alone. Closer pairs push apart inside the same damped least-squares step. The
+Jacobian row is ``-sqrt(weight) dd/dq`` where active, by forward-mode autodiff through the
+closest sphere pair. Success is judged on the distance itself (:func:`clearance` ``>=
+margin``), not on the rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from ..collision.signed_distance import row_distances_lane
+
+__all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows"]
+
+#: metres past the margin at which a pair's row starts to push (the hinge's activation)
+ACTIVATION = 0.01
+#: weight of the collision rows against the pose residual's (metres and radians)
+WEIGHT = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class CollisionTask:
+    """The constraint of one solve: ``model`` (:class:`jaxik.collision.CollisionModel`),
+    ``world`` (:class:`jaxik.collision.World` without a batch axis, or None), ``margin``
+    (metres, >= 0), the hinge's ``activation`` (metres) and ``weight``. Compared and hashed
+    by identity (it holds arrays)."""
+
+    model: Any
+    world: Any
+    margin: Any
+    activation: Any = ACTIVATION
+    weight: Any = WEIGHT
+
+
+jax.tree_util.register_dataclass(CollisionTask,
+                                 data_fields=["model", "world", "margin", "activation",
+                                              "weight"], meta_fields=[])
+
+
+def n_rows(task: CollisionTask) -> int:
+    """Rows the task adds to the residual."""
+    m, w = task.model, task.world
+    return len(m.pairs) + (0 if w is None else m.n_links * w.n_objects)
+
+
+def rows(chain, task: CollisionTask, q, jacobian: bool):
+    """``(r (R,), J (R, dof) or None, d_min)`` at ``q (dof,)``: the hinge rows (module
+    docstring), their Jacobian and the smallest distance (``inf`` with nothing to check)."""
+    dt = q.dtype
+    t = (jnp.asarray(task.margin) + jnp.asarray(task.activation)).astype(dt)
+    sw = jnp.sqrt(jnp.asarray(task.weight).astype(dt))
+    f = lambda x: row_distances_lane(chain, task.model, x, task.world)  # noqa: E731
+    if jacobian:
+        eye = jnp.eye(q.shape[0], dtype=dt)     # one forward pass: values and dof tangents
+        d, Jd = jax.vmap(lambda v: jax.jvp(f, (q,), (v,)), out_axes=(None, 1))(eye)
+    else:
+        d, Jd = f(q), None
+    gap = t - d
+    active = gap > 0
+    r = sw * jnp.where(active, gap, 0.0)
+    J = None if Jd is None else jnp.where(active[:, None], -sw * Jd, 0.0)
+    dmin = jnp.min(d, initial=jnp.asarray(jnp.inf, dt))
+    return r, J, dmin
+
+
+def clearance(chain, task: CollisionTask, q):
+    """The smallest signed distance at ``q (dof,)`` (the value success is judged on)."""
+    d = row_distances_lane(chain, task.model, q, task.world)
+    return jnp.min(d, initial=jnp.asarray(jnp.inf, q.dtype))
+
+
+def task_override(chain, collision, world, margin) -> dict:
+    """The config override ``{"collision": CollisionTask}`` of an entry point's
+    ``collision=``, ``world=``, ``margin=`` arguments (``{}`` without a model), checked: a
+    ``ValueError`` names the argument."""
+    import numpy as np
+
+    from ..collision.model import CollisionModel
+    from ..collision.signed_distance import _layout
+    from ..collision.world import World
+    if collision is None:
+        if world is not None:
+            raise ValueError("world: a world needs a robot model; pass collision=model "
+                             "(jaxik.collision.from_urdf) as well")
+        if not (isinstance(margin, (int, float)) and margin == 0):
+            raise ValueError("margin: a margin needs a robot model; pass collision=model")
+        return {}
+    if not isinstance(collision, CollisionModel):
+        raise ValueError(f"collision must be a jaxik.collision.CollisionModel (from "
+                         f"jaxik.collision.from_urdf or load), got {type(collision).__name__}")
+    try:
+        _layout(chain, collision)
+    except ValueError as exc:
+        raise ValueError(f"collision: the model was not built for this chain: {exc}") from None
+    if world is not None:
+        if not isinstance(world, World):
+            raise ValueError(f"world must be a jaxik.collision.World or None, got "
+                             f"{type(world).__name__}")
+        if world.batch_shape != ():
+            raise ValueError(f"world: the solvers take one world for all targets (no batch "
+                             f"axis), got batch shape {world.batch_shape}; solve each world's "
+                             f"targets in their own call")
+        if world.n_objects == 0:
+            world = None
+    if isinstance(margin, jax.core.Tracer):
+        m = margin
+    else:
+        try:
+            m = float(margin)
+        except (TypeError, ValueError):
+            raise ValueError(f"margin must be a number of metres >= 0, got {margin!r}") \
+                from None
+        if isinstance(margin, bool) or not np.isfinite(m) or m < 0:
+            raise ValueError(f"margin must be a finite number of metres >= 0, got {margin!r}")
+    return {"collision": CollisionTask(collision, world, m)}
