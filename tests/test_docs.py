@@ -48,7 +48,8 @@ LAST = ["docs/cli.md"]
 LANGS = {"python", "bash"}
 NO_RUN_FLAG = "no-run"
 #: how many no-run blocks each page may have (the rest have none)
-NO_RUN = {"README.md": 1, "docs/development.md": 1, "docs/scale-out.md": 2}
+NO_RUN = {"README.md": 1, "docs/development.md": 1, "docs/scale-out.md": 2,
+          "docs/collision.md": 1}
 #: the README is the front door, not the manual
 README_MAX_LINES = 200
 #: seconds one page may take

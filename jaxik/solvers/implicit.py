@@ -34,7 +34,10 @@ derivative w.r.t. the target in closed form.
   minimum-norm answer, finite). :func:`solution_jacobian` returns the derivative together
   with a flag for lanes where it is exactly determined (solved and not singular).
 * Joint limits are not part of the rule: a solution resting on a limit moves as if the limit
-  were absent.
+  were absent. The same holds for a collision constraint (``collision=``,
+  :mod:`jaxik.solvers.collision_task`): where its hinge rows are zero at the solution (every
+  pair ``activation`` past the margin) the derivative is exact; where a row is active, the
+  derivative is still the pose task's, as if the obstacle were absent.
 """
 
 from __future__ import annotations
