@@ -90,7 +90,7 @@ def _padded(groups):
     return idx, mask
 
 
-def _layout(chain: Chain, model: CollisionModel):
+def layout(chain: Chain, model: CollisionModel):
     """Numpy index arrays of a (chain, model) pair, built at trace time from static data."""
     rows = []
     for link, frame in zip(model.link_names, model.frames):
@@ -149,7 +149,7 @@ def _world_lane(X, r, world: World, dtype):
 def distances_lane(chain: Chain, model: CollisionModel, q, world: World | None = None):
     """:class:`Distances` of one configuration ``q (dof,)`` and one world (no batch axes, no
     input checks): the building block a solver ``vmap``s over its lanes."""
-    lay = _layout(chain, model)
+    lay = layout(chain, model)
     _, _, ia, ib, mask, il, lmask = lay
     X = _sphere_centres_lane(chain, model, q, lay)
     r = jnp.asarray(model.radii).astype(q.dtype)
@@ -183,7 +183,7 @@ def row_distances_lane(chain: Chain, model: CollisionModel, q, world: World | No
     (the choice is made on values with no derivative), so forward-mode autodiff costs a few
     point distances per row, not the whole sphere-pair matrix: the rows a solver adds to its
     residual (:mod:`jaxik.solvers.collision_task`)."""
-    lay = _layout(chain, model)
+    lay = layout(chain, model)
     _, _, ia, ib, mask, il, lmask = lay
     X = _sphere_centres_lane(chain, model, q, lay)
     Xs = jax.lax.stop_gradient(X)
@@ -221,7 +221,7 @@ def _check(chain, model, world):
     if world is not None and not isinstance(world, World):
         raise ValueError(f"world must be a jaxik.collision.World or None, got "
                          f"{type(world).__name__}")
-    _layout(chain, model)   # the model's frames are links of the chain
+    layout(chain, model)   # the model's frames are links of the chain
 
 
 @jax.jit
@@ -265,7 +265,7 @@ def distance(chain: Chain, model: CollisionModel, q, world: World | None = None)
 
 @jax.jit
 def _centres_core(chain, model, q):
-    lay = _layout(chain, model)
+    lay = layout(chain, model)
     flat = q.reshape((-1, q.shape[-1]))
     X = jax.vmap(lambda x: _sphere_centres_lane(chain, model, x, lay))(flat)
     return X.reshape(q.shape[:-1] + X.shape[1:])

@@ -27,7 +27,11 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from ..collision.signed_distance import row_distances_lane
+import numpy as np
+
+from ..collision.model import CollisionModel
+from ..collision.signed_distance import layout, row_distances_lane
+from ..collision.world import World
 
 __all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows"]
 
@@ -92,11 +96,6 @@ def task_override(chain, collision, world, margin) -> dict:
     """The config override ``{"collision": CollisionTask}`` of an entry point's
     ``collision=``, ``world=``, ``margin=`` arguments (``{}`` without a model), checked: a
     ``ValueError`` names the argument."""
-    import numpy as np
-
-    from ..collision.model import CollisionModel
-    from ..collision.signed_distance import _layout
-    from ..collision.world import World
     if collision is None:
         if world is not None:
             raise ValueError("world: a world needs a robot model; pass collision=model "
@@ -108,7 +107,7 @@ def task_override(chain, collision, world, margin) -> dict:
         raise ValueError(f"collision must be a jaxik.collision.CollisionModel (from "
                          f"jaxik.collision.from_urdf or load), got {type(collision).__name__}")
     try:
-        _layout(chain, collision)
+        layout(chain, collision)
     except ValueError as exc:
         raise ValueError(f"collision: the model was not built for this chain: {exc}") from None
     if world is not None:
