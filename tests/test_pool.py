@@ -423,7 +423,7 @@ def test_lane_count_changes_no_answer_and_small_pools_run_fewer_lanes_than_targe
     starts and iterations per target, whichever lane runs them; ``q`` to the last bits that
     programs for other lane widths may round differently)."""
     assert [pool.lanes_for(n) for n in (1, 2, 8, 32, 128, 512, 2048, 8192)] == \
-        [1, 1, 2, 8, 32, 128, 256, 256]
+        [1, 2, 8, 8, 32, 128, 256, 256]
     chain = jaxik.load_robot("puma")
     T = _targets(chain, 12, 311)
     T[3, :3, 3] += 3.0                     # unreachable: all trials, best failed one returned

@@ -68,21 +68,26 @@ BANK_TRIALS = 8
 
 #: a pool of ``n`` targets runs about ``n / TARGETS_PER_LANE`` lanes (see :func:`lanes_for`)
 TARGETS_PER_LANE = 4
+#: ... but at least this many (or ``n`` itself when smaller)
+MIN_LANES = 8
 
 
 def lanes_for(n: int) -> int:
     """Lanes of a pool for ``n`` targets: the next power of two of ``n /``
-    :data:`TARGETS_PER_LANE`, at least 1 and at most :data:`MAX_LANES` (a lone target runs
-    its trials one after the other, the cheapest way to answer one pose).
+    :data:`TARGETS_PER_LANE`, at least ``min(n,`` :data:`MIN_LANES` ``)`` (rounded up to a
+    power of two) and at most :data:`MAX_LANES` (a lone target runs its trials one after the
+    other, the cheapest way to answer one pose).
 
     Fewer lanes than targets: a round's cost grows with its lanes, and most targets end
     after their first trial, so a pool as wide as its batch runs most rounds with idle lanes
     while the hard tail finishes. Measured here (2-core CPU, defaults, best of 3), 100
     targets: PUMA 4.8 ms with 32 lanes against 9.5 ms with 128, PA10 4.0 against 10.1 ms,
     EXO 18.4 against 20.6 ms; 30 PUMA targets 2.1 ms with 8 lanes against 2.6 ms with 32.
-    The lane count changes no answer (the pool's rules: the same trials and iterations per
-    target; ``q`` up to the last bits of programs for other lane widths; tested)."""
-    target = -(-int(n) // TARGETS_PER_LANE)
+    The floor keeps a few targets that no trial solves (each runs all its trials) from
+    queueing on one or two lanes. The lane count changes no answer (the pool's rules: the same
+    trials and iterations per target; ``q`` up to the last bits of programs for other lane
+    widths; tested)."""
+    target = max(-(-int(n) // TARGETS_PER_LANE), min(int(n), MIN_LANES))
     p = 1
     while p < target and p < MAX_LANES:
         p *= 2
