@@ -96,8 +96,7 @@ class Chain:
     coms: Any = None
 
     # ------------------------------------------------------------------ derived structure
-    # (computed once per chain object from its static fields: an entry point asks for them on
-    # every call, and a single-pose solve should not pay a Python loop over the rows each time)
+    # (cached per chain object: entry points ask on every call, a loop over the rows each time)
     @property
     def n_rows(self) -> int:
         """Number of rows (joints including fixed ones)."""
@@ -359,8 +358,8 @@ _META_FIELDS = ("kinds", "parents", "joint_names", "link_names", "limited", "ee_
                 "floating_base")
 
 
-class _Label:
-    """A chain's ``name`` in its static pytree data, equal to every other label."""
+class Label:
+    """Static pytree data outside the jit cache key (equal to every other label)."""
 
     __slots__ = ("value",)
 
@@ -368,7 +367,7 @@ class _Label:
         self.value = value
 
     def __eq__(self, other):
-        return isinstance(other, _Label)
+        return isinstance(other, Label)
 
     def __hash__(self):
         return 0
@@ -379,7 +378,7 @@ _META_OF = operator.attrgetter(*_META_FIELDS)
 
 
 def _flatten(c: Chain):
-    return _DATA_OF(c), (_Label(c.name),) + _META_OF(c)
+    return _DATA_OF(c), (Label(c.name),) + _META_OF(c)
 
 
 def _unflatten(aux, children):

@@ -19,24 +19,11 @@ from typing import Any
 import jax
 import numpy as np
 
+from ..chain import Label
+
 __all__ = ["CollisionModel", "load", "FORMAT"]
 
 FORMAT = "jaxik-collision-model"
-
-
-class _Label:
-    """Static data that is not part of the jit cache key (equal to every other label)."""
-
-    __slots__ = ("value",)
-
-    def __init__(self, value):
-        self.value = value
-
-    def __eq__(self, other):
-        return isinstance(other, _Label)
-
-    def __hash__(self):
-        return 0
 
 
 @dataclass(frozen=True)
@@ -194,7 +181,7 @@ _META = ("link_names", "frames", "sphere_link", "pairs")
 
 
 def _flatten(m: CollisionModel):
-    return (m.centres, m.radii), (_Label((m.robot, m.report)),) + tuple(getattr(m, f) for f in _META)
+    return (m.centres, m.radii), (Label((m.robot, m.report)),) + tuple(getattr(m, f) for f in _META)
 
 
 def _unflatten(aux, children):
