@@ -238,6 +238,38 @@ def test_panda_gradient_matches_finite_differences(panda):
     assert np.abs(g).max() > 0.1
 
 
+def test_row_jacobian_closed_form_matches_autodiff_and_finite_differences(panda):
+    """The solver's collision rows: the closed-form Jacobian (the closest spheres' point
+    Jacobians, the fingers' prismatic and mimic joints included) equals forward-mode
+    autodiff of the row distances and their central differences, with a world of every
+    kind of object."""
+    chain = panda_chain()
+    w = col.World(spheres=([[0.5, 0.0, 0.5]], [0.1]),
+                  boxes=([[0.4, 0.3, 0.3]], [[0.1, 0.2, 0.05]], [np.eye(3)]),
+                  capsules=([[0.0, 0.5, 0.0]], [[0.0, 0.5, 1.0]], [0.05]),
+                  planes=([[0.0, 0.0, 1.0]], [-0.3]))
+    q = np.asarray(chain.random_q(3, 17))
+    rows = jax.jit(jax.vmap(lambda x: col.row_distances_lane(chain, panda, x, w)))
+    closed = jax.jit(jax.vmap(lambda x: col.row_distances_jacobian_lane(chain, panda, x, w)))
+    ad = jax.jit(jax.vmap(jax.jacfwd(lambda x: col.row_distances_lane(chain, panda, x, w))))
+    d, J = (np.asarray(a) for a in closed(jnp.asarray(q)))
+    np.testing.assert_array_equal(d, np.asarray(rows(jnp.asarray(q))))
+    fin = np.isfinite(d)
+    assert d.shape[1] == len(panda.pairs) + panda.n_links * w.n_objects and fin.any()
+    np.testing.assert_allclose(np.where(fin[..., None], J, 0),
+                               np.where(fin[..., None], np.asarray(ad(jnp.asarray(q))), 0),
+                               atol=1e-12)
+    eps = 1e-6
+    for k in range(q.shape[1]):
+        dq = np.zeros_like(q)
+        dq[:, k] = eps
+        fd = (np.asarray(rows(jnp.asarray(q + dq))) - np.asarray(rows(jnp.asarray(q - dq))))
+        fd = fd / (2 * eps)
+        ok = fin & np.isfinite(fd) & (np.abs(fd) < 1e3)   # the closest pair did not switch
+        np.testing.assert_allclose(J[..., k][ok], fd[ok], atol=1e-6)
+    assert np.abs(J).max() > 0.1 and np.all(J[~fin] == 0)
+
+
 def test_batch_shapes_jit_vmap_and_no_recompile(panda):
     chain = panda_chain()
     q = chain.random_q((3, 2), 3)

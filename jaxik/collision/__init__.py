@@ -13,12 +13,12 @@ The package sits on the kinematics floor (it uses forward kinematics, nothing ab
 
 from .build import from_urdf
 from .signed_distance import (Distances, distance, distances, distances_lane,
-                              row_distances_lane, sphere_box, sphere_capsule, sphere_centres,
+                              row_distances_jacobian_lane, row_distances_lane, sphere_box, sphere_capsule, sphere_centres,
                               sphere_plane, sphere_sphere)
 from .model import CollisionModel, load
 from .rehome import held_at
 from .world import World
 
 __all__ = ["from_urdf", "CollisionModel", "load", "held_at", "World", "distance", "distances",
-           "distances_lane", "row_distances_lane", "Distances", "sphere_centres",
+           "distances_lane", "row_distances_lane", "row_distances_jacobian_lane", "Distances", "sphere_centres",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]

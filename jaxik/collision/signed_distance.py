@@ -24,12 +24,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
-from ..kinematics import check_q, link_frames_lane
+from ..kinematics import (check_q, joint_frames_lane, link_frames_lane,
+                          point_jacobians_lane)
 from ..rotations import fsum_prod
 from .model import CollisionModel
 from .world import World
 
-__all__ = ["distance", "distances", "distances_lane", "row_distances_lane", "sphere_centres",
+__all__ = ["distance", "distances", "distances_lane", "row_distances_lane",
+           "row_distances_jacobian_lane", "sphere_centres",
            "Distances",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]
 
@@ -90,8 +92,25 @@ def _padded(groups):
     return idx, mask
 
 
-def layout(chain: Chain, model: CollisionModel):
-    """Numpy index arrays of a (chain, model) pair, built at trace time from static data."""
+class Layout(NamedTuple):
+    """Numpy index arrays of a (chain, model) pair, built at trace time from static data.
+
+    ``used``: the chain rows whose frames hold spheres (``-1``: the base); ``link_slot``
+    ``(L,)``: each model link's index in ``used``; ``il, lmask`` ``(L, w)``: each link's
+    sphere indices, padded to the largest link's count ``w``; ``pair_a, pair_b`` ``(P,)``:
+    the model links of each self-collision pair."""
+
+    used: list
+    link_slot: np.ndarray
+    il: np.ndarray
+    lmask: np.ndarray
+    pair_a: np.ndarray
+    pair_b: np.ndarray
+
+
+def layout(chain: Chain, model: CollisionModel) -> Layout:
+    """The :class:`Layout` of a model on a chain; ``ValueError`` when a link's frame is not a
+    link of the chain."""
     rows = []
     for link, frame in zip(model.link_names, model.frames):
         if frame == "base":
@@ -103,113 +122,241 @@ def layout(chain: Chain, model: CollisionModel):
                              f"fit the model for this chain")
         rows.append(chain.link_names.index(frame))
     used = sorted(set(rows))
-    slot = np.asarray([used.index(rows[l]) for l in model.sphere_link], np.int32)
+    link_slot = np.asarray([used.index(r) for r in rows], np.int32)
     per_link = [[s for s, l in enumerate(model.sphere_link) if l == i]
                 for i in range(model.n_links)]
-    a, b = [], []
-    for i, j in model.pairs:
-        pa = [(x, y) for x in per_link[i] for y in per_link[j]]
-        a.append([x for x, _ in pa])
-        b.append([y for _, y in pa])
-    ia, mask = _padded(a)
-    ib, _ = _padded(b)
     il, lmask = _padded(per_link)
-    return used, slot, ia, ib, mask, il, lmask
+    pa = np.asarray([i for i, _ in model.pairs], np.int32)
+    pb = np.asarray([j for _, j in model.pairs], np.int32)
+    return Layout(used, link_slot, il, lmask, pa, pb)
+
+
+def _link_frames(chain, q, lay, joint_frames=None):
+    """``(R (L, 3, 3), p (L, 3))``: the frame of each model link."""
+    frames = link_frames_lane(chain, q, lay.used, joint_frames)
+    R = jnp.stack([frames[i][0] for i in lay.link_slot])
+    p = jnp.stack([frames[i][1] for i in lay.link_slot])
+    return R, p
+
+
+def _local_spheres(model, lay, dtype):
+    """``(c (L, w, 3), r (L, w))``: each link's sphere centres in its frame and radii, padded
+    (padding: centre 0, radius 0, masked by ``lay.lmask``)."""
+    m = jnp.asarray(lay.lmask)
+    c = jnp.where(m[..., None], jnp.asarray(model.centres).astype(dtype)[lay.il], 0.0)
+    r = jnp.where(m, jnp.asarray(model.radii).astype(dtype)[lay.il], 0.0)
+    return c, r
+
+
+def _place(R, p, c):
+    """World positions of local points ``c (L, ..., 3)`` on frames ``(R (L, 3, 3), p (L, 3))``."""
+    extra = c.ndim - 2
+    Rb = R.reshape(R.shape[:1] + (1,) * extra + (3, 3))
+    pb = p.reshape(p.shape[:1] + (1,) * extra + (3,))
+    return fsum_prod(Rb, c[..., None, :], axis=-1) + pb
 
 
 def _sphere_centres_lane(chain, model, q, lay):
-    used, slot = lay[0], lay[1]
-    frames = link_frames_lane(chain, q, used)
-    R = jnp.stack([F[0] for F in frames])[slot]
-    p = jnp.stack([F[1] for F in frames])[slot]
-    c = jnp.asarray(model.centres).astype(q.dtype)
-    return fsum_prod(R, c[:, None, :], axis=-1) + p
+    R, p = _link_frames(chain, q, lay)
+    c, _ = _local_spheres(model, lay, q.dtype)
+    X = _place(R, p, c)[lay.lmask]               # (S, 3), link by link
+    return X[np.argsort(lay.il[lay.lmask], kind="stable")]           # in the model's order
+
+
+def _world_columns(world: World, dtype):
+    """The world's objects by kind, in column order: ``[(kind, arrays), ...]``."""
+    cast = lambda t: tuple(jnp.asarray(v).astype(dtype) for v in t)  # noqa: E731
+    out = []
+    for kind in ("spheres", "boxes", "capsules", "planes"):
+        part = getattr(world, kind)
+        if part is not None:
+            out.append((kind, cast(part)))
+    return out
+
+
+def _to_objects(kind, arrays, X, r):
+    """Signed distances of spheres ``(X (..., n, 3), r (..., n))`` to the ``n`` objects of
+    one kind, sphere ``[..., k]`` to object ``k``."""
+    if kind == "spheres":
+        return sphere_sphere(X, r, arrays[0], arrays[1])
+    if kind == "boxes":
+        return sphere_box(X, r, *arrays)
+    if kind == "capsules":
+        return sphere_capsule(X, r, *arrays)
+    return sphere_plane(X, r, *arrays)
 
 
 def _world_lane(X, r, world: World, dtype):
-    """Distances (S, K) of the world-frame spheres to the world's objects."""
-    cols = []
-    cast = lambda t: tuple(jnp.asarray(v).astype(dtype) for v in t)  # noqa: E731
-    Xc, rc = X[:, None, :], r[:, None]
-    if world.spheres is not None:
-        c, rad = cast(world.spheres)
-        cols.append(sphere_sphere(Xc, rc, c[None], rad[None]))
-    if world.boxes is not None:
-        c, h, R = cast(world.boxes)
-        cols.append(sphere_box(Xc, rc, c[None], h[None], R[None]))
-    if world.capsules is not None:
-        a, b, rad = cast(world.capsules)
-        cols.append(sphere_capsule(Xc, rc, a[None], b[None], rad[None]))
-    if world.planes is not None:
-        n, d = cast(world.planes)
-        cols.append(sphere_plane(Xc, rc, n[None], d[None]))
-    return jnp.concatenate(cols, axis=1) if cols else jnp.zeros((X.shape[0], 0), dtype)
+    """Distances (..., K) of the world-frame spheres ``(X (..., 3), r (...))`` to the world's
+    objects (every sphere to every object)."""
+    cols = [_to_objects(kind, tuple(a[None] if a.ndim else a for a in arrays),
+                        X[..., None, :], r[..., None])
+            for kind, arrays in _world_columns(world, dtype)]
+    return jnp.concatenate(cols, axis=-1) if cols else jnp.zeros(X.shape[:-1] + (0,), dtype)
+
+
+def _values(R, p, model, world, lay):
+    """The values pass on the links' frames ``(R (L, 3, 3), p (L, 3))``: ``(local spheres
+    (c (L, w, 3), r (L, w)), self (P, w, w), world (L, w, K))``, padding at ``inf``."""
+    c, r = _local_spheres(model, lay, p.dtype)
+    X = _place(R, p, c)                                               # (L, w, 3)
+    m = jnp.asarray(lay.lmask)
+    inf = jnp.asarray(jnp.inf, p.dtype)
+    D = W = None
+    if len(lay.pair_a):
+        a, b = lay.pair_a, lay.pair_b
+        D = sphere_sphere(X[a][:, :, None], r[a][:, :, None], X[b][:, None], r[b][:, None])
+        D = jnp.where(m[a][:, :, None] & m[b][:, None], D, inf)       # (P, w, w)
+    if world is not None and world.n_objects:
+        W = jnp.where(m[..., None], _world_lane(X, r, world, p.dtype), inf)   # (L, w, K)
+    return (c, r), D, W
 
 
 def distances_lane(chain: Chain, model: CollisionModel, q, world: World | None = None):
     """:class:`Distances` of one configuration ``q (dof,)`` and one world (no batch axes, no
     input checks): the building block a solver ``vmap``s over its lanes."""
     lay = layout(chain, model)
-    _, _, ia, ib, mask, il, lmask = lay
-    X = _sphere_centres_lane(chain, model, q, lay)
-    r = jnp.asarray(model.radii).astype(q.dtype)
+    _, D, W = _values(*_link_frames(chain, q, lay), model, world, lay)
     inf = jnp.asarray(jnp.inf, q.dtype)
-    if model.pairs:
-        d = sphere_sphere(X[ia], r[ia], X[ib], r[ib])
-        self_d = jnp.min(jnp.where(mask, d, inf), axis=1)
-    else:
-        self_d = jnp.zeros((0,), q.dtype)
-    if world is not None and world.n_objects:
-        W = _world_lane(X, r, world, q.dtype)                         # (S, K)
-        world_d = jnp.min(jnp.where(lmask[..., None], W[il], inf), axis=1)
-    else:
-        world_d = jnp.zeros((model.n_links, 0), q.dtype)
+    self_d = (jnp.zeros((0,), q.dtype) if D is None
+              else _fmin(D.reshape(D.shape[0], -1), 1))
+    world_d = jnp.zeros((model.n_links, 0), q.dtype) if W is None else _fmin(W, 1)
     low = jnp.minimum(jnp.min(self_d, initial=inf), jnp.min(world_d, initial=inf))
     return Distances(low, self_d, world_d)
 
 
 def _first_min(d, axis):
-    """Index of the first minimum along ``axis`` (two plain reductions)."""
-    m = jnp.min(d, axis=axis, keepdims=True)
-    idx = jax.lax.broadcasted_iota(jnp.int32, d.shape, axis % d.ndim)
-    return jnp.min(jnp.where(d <= m, idx, d.shape[axis]), axis=axis)
+    """``(value, index)`` of the first minimum along a short ``axis``, as a chain of
+    elementwise compare-and-selects (XLA's CPU reductions over a short inner axis are several
+    times slower here, and a chain is the same bits in any batch)."""
+    d = jnp.moveaxis(d, axis, 0)
+    best, idx = d[0], jnp.zeros(d.shape[1:], jnp.int32)
+    for k in range(1, d.shape[0]):
+        take = d[k] < best
+        best = jnp.where(take, d[k], best)
+        idx = jnp.where(take, k, idx)
+    return best, idx
+
+
+def _fmin(d, axis):
+    """The minimum along a short ``axis`` (a chain of elementwise minima)."""
+    d = jnp.moveaxis(d, axis, 0)
+    best = d[0]
+    for k in range(1, d.shape[0]):
+        best = jnp.minimum(best, d[k])
+    return best
+
+
+def _pick(idx, table, axis):
+    """``table`` taken at ``idx`` along ``axis`` (``idx`` has ``table``'s shape without that
+    axis and its trailing ones, e.g. ``table (P, w, 3)``, ``axis=1``, ``idx (lanes..., P)``),
+    as a chain of selects: entry ``k`` where ``idx == k``."""
+    t = jnp.moveaxis(table, axis, 0)
+    out = None
+    for k in range(t.shape[0]):
+        sel = (idx == k).reshape(idx.shape + (1,) * (t[k].ndim - idx.ndim))
+        out = jnp.where(sel, t[k], 0.0 if out is None else out)
+    return out
+
+
+def _closest(model, q, world, lay, R, p):
+    """The closest sphere of each row, chosen on values with no derivative: ``(self, world)``
+    with ``self = (ca, ra, cb, rb)`` (local centres ``(P, 3)`` and radii of each pair's two
+    spheres) and ``world = (cs (L, K, 3), rs (L, K))`` (each link's sphere closest to each
+    object), None where the model has no pairs or the world no objects. A centre is picked
+    in its link's frame (a chain of selects over constants), so it carries no derivative."""
+    sg = jax.lax.stop_gradient
+    (c, r), D, W = sg(_values(sg(R), sg(p), sg(model), sg(world), lay))
+    pair = obj = None
+    if D is not None:
+        a, b = lay.pair_a, lay.pair_b
+        P, w = D.shape[0], D.shape[1]
+        _, k = _first_min(D.reshape(P, w * w), 1)                     # (P,) in a * w + b
+        ka, kb = k // w, k % w
+        pair = (_pick(ka, c[a], 1), _pick(ka, r[a], 1), _pick(kb, c[b], 1), _pick(kb, r[b], 1))
+    if W is not None:
+        _, k = _first_min(W, 1)                                       # (L, K)
+        obj = (_pick(k, c[:, :, None, :], 1), _pick(k, r[:, :, None], 1))
+    return pair, obj
+
+
+def _object_rows(world, X, rs, dtype):
+    """``(L, K)``: sphere ``(X[l, k], rs[l, k])`` to object ``k``."""
+    cols, o = [], 0
+    for kind, arrays in _world_columns(world, dtype):
+        n = arrays[0].shape[0]
+        cols.append(_to_objects(kind, arrays, X[:, o:o + n], rs[:, o:o + n]))
+        o += n
+    return jnp.concatenate(cols, axis=1)
 
 
 def row_distances_lane(chain: Chain, model: CollisionModel, q, world: World | None = None):
     """The distances of one configuration ``q (dof,)``, one per *row*: each self-collision
     pair (``model.pair_names`` order), then each (link, world object) (link-major), as
     ``(n_pairs + n_links * n_objects,)``; ``inf`` for a link without spheres. The values are
-    :func:`distances_lane`'s; derivatives follow only each row's closest pair of spheres
-    (the choice is made on values with no derivative), so forward-mode autodiff costs a few
-    point distances per row, not the whole sphere-pair matrix: the rows a solver adds to its
-    residual (:mod:`jaxik.solvers.collision_task`)."""
+    :func:`distances_lane`'s. Derivatives follow only each row's closest pair of spheres
+    (:func:`row_distances_jacobian_lane` gives them in closed form)."""
     lay = layout(chain, model)
-    _, _, ia, ib, mask, il, lmask = lay
-    X = _sphere_centres_lane(chain, model, q, lay)
-    Xs = jax.lax.stop_gradient(X)
-    r = jnp.asarray(model.radii).astype(q.dtype)
+    R, p = _link_frames(chain, q, lay)
+    pair, obj = _closest(model, q, world, lay, R, p)
     inf = jnp.asarray(jnp.inf, q.dtype)
+    has = jnp.asarray(lay.lmask.any(axis=1))
     out = []
-    if model.pairs:
-        d = jnp.where(mask, sphere_sphere(Xs[ia], r[ia], Xs[ib], r[ib]), inf)
-        k = _first_min(d, 1)[:, None]
-        sa = jnp.take_along_axis(jnp.asarray(ia), k, axis=1)[:, 0]
-        sb = jnp.take_along_axis(jnp.asarray(ib), k, axis=1)[:, 0]
-        out.append(sphere_sphere(X[sa], r[sa], X[sb], r[sb]))
-    if world is not None and world.n_objects:
-        W = _world_lane(Xs, r, world, q.dtype)                        # (S, K)
-        K = W.shape[1]
-        Wl = jnp.where(lmask[..., None], W[il], inf)                  # (L, w, K)
-        k = _first_min(Wl, 1)                                         # (L, K)
-        s = jnp.take_along_axis(jnp.asarray(il), k, axis=1).reshape(-1)
-        Ws = _world_lane(X[s], r[s], world, q.dtype).reshape(model.n_links, K, K)
-        sel = jnp.asarray(np.eye(K, dtype=bool))
-        Wd = jnp.max(jnp.where(sel[None], Ws, -inf), axis=2)          # sphere (l, k) to k
-        has = jnp.asarray(lmask.any(axis=1))[:, None]
-        out.append(jnp.where(has, Wd, inf).reshape(-1))
+    if pair is not None:
+        a, b = lay.pair_a, lay.pair_b
+        ca, ra, cb, rb = pair
+        d = sphere_sphere(_place(R[a], p[a], ca), ra, _place(R[b], p[b], cb), rb)
+        out.append(jnp.where(has[a] & has[b], d, inf))
+    if obj is not None:
+        cs, rs = obj
+        Wd = _object_rows(world, _place(R, p, cs), rs, q.dtype)
+        out.append(jnp.where(has[:, None], Wd, inf).reshape(-1))
     if not out:
         return jnp.zeros((0,), q.dtype)
     return jnp.concatenate(out)
+
+
+def row_distances_jacobian_lane(chain: Chain, model: CollisionModel, q,
+                                world: World | None = None):
+    """:func:`row_distances_lane`'s values and their Jacobian ``(R, dof)`` with respect to
+    ``q``, in closed form: a row's derivative is the gradient of its distance with respect
+    to its sphere centres (the unit line of centres for a pair; one reverse pass through the
+    sphere-object formulas for the world) times the centres' point Jacobians
+    (:func:`jaxik.kinematics.point_jacobians_lane`). Zero rows where the distance is
+    ``inf``."""
+    lay = layout(chain, model)
+    frames = joint_frames_lane(chain, q)
+    R, p = _link_frames(chain, q, lay, frames)
+    pair, obj = _closest(model, q, world, lay, R, p)
+    rows_of = np.asarray(lay.used, np.int32)[lay.link_slot]           # chain row per link
+    inf = jnp.asarray(jnp.inf, q.dtype)
+    has = jnp.asarray(lay.lmask.any(axis=1))
+    out, jac = [], []
+    if pair is not None:
+        a, b = lay.pair_a, lay.pair_b
+        ca, ra, cb, rb = pair
+        Xa, Xb = _place(R[a], p[a], ca), _place(R[b], p[b], cb)
+        v = Xa - Xb
+        nv = _norm(v)
+        u = v / jnp.where(nv > 0, nv, 1.0)[:, None]                  # 0 at coincident centres
+        Ja = point_jacobians_lane(chain, q, rows_of[a], Xa, frames)
+        Jb = point_jacobians_lane(chain, q, rows_of[b], Xb, frames)
+        ok = has[a] & has[b]
+        out.append(jnp.where(ok, nv - ra - rb, inf))
+        jac.append(jnp.where(ok[:, None], fsum_prod(u[..., None], Ja - Jb, axis=-2), 0.0))
+    if obj is not None:
+        cs, rs = obj
+        X = _place(R, p, cs)                                          # (L, K, 3)
+        L, K = X.shape[0], X.shape[1]
+        Wd, back = jax.vjp(lambda x: _object_rows(world, x, rs, q.dtype), X)
+        gX = back(jnp.ones_like(Wd))[0].reshape(L * K, 3)             # each row's own centre
+        J = point_jacobians_lane(chain, q, np.repeat(rows_of, K), X.reshape(L * K, 3), frames)
+        ok = jnp.repeat(has, K)
+        out.append(jnp.where(ok, Wd.reshape(-1), inf))
+        jac.append(jnp.where(ok[:, None], fsum_prod(gX[..., None], J, axis=-2), 0.0))
+    if not out:
+        return jnp.zeros((0,), q.dtype), jnp.zeros((0, q.shape[0]), q.dtype)
+    return jnp.concatenate(out), jnp.concatenate(jac)
 
 
 def _check(chain, model, world):

@@ -14,8 +14,8 @@ signed distance (:func:`jaxik.collision.row_distances_lane`, the closest sphere 
 a hinge: zero (with a zero Jacobian row) wherever the pair is ``activation`` clear of the
 margin, so at such a solution the residual, its Jacobian and the pose precision are the pose
 task's alone. Closer pairs push apart inside the same damped least-squares step. The
-Jacobian row is ``-sqrt(weight) dd/dq`` where active, by forward-mode autodiff through the
-closest sphere pair. Success is judged on the distance itself (:func:`clearance` ``>=
+Jacobian row is ``-sqrt(weight) dd/dq`` where active, in closed form through the closest
+sphere pair (:func:`jaxik.collision.row_distances_jacobian_lane`). Success is judged on the distance itself (:func:`clearance` ``>=
 margin``), not on the rows.
 """
 
@@ -30,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..collision.model import CollisionModel
-from ..collision.signed_distance import layout, row_distances_lane
+from ..collision.signed_distance import (layout, row_distances_jacobian_lane,
+                                         row_distances_lane)
 from ..collision.world import World
 
 __all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows"]
@@ -72,12 +73,10 @@ def rows(chain, task: CollisionTask, q, jacobian: bool):
     dt = q.dtype
     t = (jnp.asarray(task.margin) + jnp.asarray(task.activation)).astype(dt)
     sw = jnp.sqrt(jnp.asarray(task.weight).astype(dt))
-    f = lambda x: row_distances_lane(chain, task.model, x, task.world)  # noqa: E731
     if jacobian:
-        eye = jnp.eye(q.shape[0], dtype=dt)     # one forward pass: values and dof tangents
-        d, Jd = jax.vmap(lambda v: jax.jvp(f, (q,), (v,)), out_axes=(None, 1))(eye)
+        d, Jd = row_distances_jacobian_lane(chain, task.model, q, task.world)
     else:
-        d, Jd = f(q), None
+        d, Jd = row_distances_lane(chain, task.model, q, task.world), None
     gap = t - d
     active = gap > 0
     r = sw * jnp.where(active, gap, 0.0)
