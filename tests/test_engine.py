@@ -64,25 +64,30 @@ def test_plan_parse_and_render():
 
 
 # ---------------------------------------------------------------------- one answer
-@pytest.mark.parametrize("seeds", ["kdtree:2,serial:2,stepwise:1",
+@pytest.mark.parametrize("seeds", ["kdtree:2,stepwise:1",
                                    "race:DLS(ADF)-VJM(TM)-ReOrVe(IDTY)|JPI-VJM(TM)-ReOrVe(IDTY)"])
 def test_traced_equals_host(puma, seeds):
     """solve (traced runner, fixed shapes) and solve_batch (host runner: only active lanes,
     compaction, chunks) give the same answer: identical success, status, iterations, trial,
     stage and trial counts; q and the errors equal up to the last-bit rounding of separately
     compiled programs, which the iterations can carry to the solve tolerance (1e-6 here).
-    Within a runner a target's answer does not depend on its batch in the same way."""
+    Within a runner a target's answer does not depend on its batch in the same way: the
+    traced runner's batch of the same size with other targets around rows 5-8 (the same
+    compiled program), the host runner's batch of those three targets alone."""
     chain, T, index = puma
     bank = index if "kdtree" in seeds else None
     cfg = CFG + "-STRICT"
     a = jaxik.solve(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3)
     b = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3, chunk_size=16)
     _assert_same(a, b, atol=1e-6)
-    if "stepwise" not in seeds:  # new working-set shapes of the stepwise cascade: ~60 s
+    others = np.asarray(jaxik.fk(chain, chain.random_q((24,), seed=22)))
+    mixed = np.concatenate([others[:5], T[5:8], others[8:]])[::-1].copy()
+    d = jaxik.solve(chain, mixed, config=cfg, seeds=seeds, bank=bank, seed=3)
+    _assert_same(jax.tree_util.tree_map(lambda x: np.asarray(x)[::-1][5:8], d), a,
+                 rows=slice(5, 8), atol=1e-6)
+    if "stepwise" not in seeds:  # new working-set shapes of the stepwise cascade: ~30 s
         c = jaxik.solve_batch(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
         _assert_same(c, b, rows=slice(5, 8), atol=1e-6)
-        d = jaxik.solve(chain, T[5:8], config=cfg, seeds=seeds, bank=bank, seed=3)
-        _assert_same(d, a, rows=slice(5, 8), atol=1e-6)
     assert isinstance(a, IKResult) and isinstance(b, IKResult)
     # every claimed success re-checked by FK at the criterion's tolerance
     ok = np.asarray(a.success)

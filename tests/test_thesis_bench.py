@@ -132,16 +132,18 @@ def test_runner_recheck_counts_a_false_claim_as_failure():
 
 
 def test_quick_runs_of_the_trajectory_and_orr_experiments(tmp_path):
-    """``run.py --quick --test 11,12,13`` (S-figure, praying -> writing, Table 6.5) runs in CI:
-    the S-figure within the thesis criterion and 1e-6 m, the generated motion within its
-    speed limit and reaching the goal, and Table 6.5's phi iterates within 0.05 deg."""
+    """``run.py --quick --test 11,12`` (S-figure, praying -> writing) runs in CI: the S-figure
+    within the thesis criterion and 1e-6 m, the generated motion within its speed limit and
+    reaching the goal; Test 13's Table 6.5 and free-base sections (its speed and ORR-against-
+    GPM sections are timing tables of APIs the suite tests elsewhere) run in this process:
+    Table 6.5's phi iterates within 0.05 deg."""
     import pandas as pd
 
     proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--test",
-                           "11,12,13", "--out", str(tmp_path), "--no-figures"],
+                           "11,12", "--out", str(tmp_path), "--no-figures"],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for n in (11, 12, 13):
+    for n in (11, 12):
         assert (tmp_path / f"test{n}_report.md").stat().st_size > 0
     t11 = pd.read_csv(tmp_path / "test11.csv")
     jpi = t11[t11["key"] == "JPI"].iloc[0]
@@ -151,7 +153,16 @@ def test_quick_runs_of_the_trajectory_and_orr_experiments(tmp_path):
     assert jpi["thesis_ok_pct"] == 100.0 and jpi["pos_err_max_m"] <= 2e-6 and jpi["in_limits"]
     t12 = pd.read_csv(tmp_path / "test12.csv")
     assert t12["reached"].all() and (t12["max_speed"] <= 1.0 + 1e-9).all()
-    t13 = pd.read_csv(tmp_path / "test13.csv")
+    sys.path.insert(0, str(BENCH))
+    import common
+    import t13_orr
+
+    ctx = common.Context(out=tmp_path, quick=True, figures=False)
+    rows, report = [], []
+    t13_orr._table(ctx, rows, report)
+    t13_orr._free(ctx, rows, report)
+    assert any(line.startswith("### Table 6.5") for line in report)
+    t13 = pd.DataFrame(rows)
     phi = t13[t13["key"].str.startswith("phi_deg")]
     assert len(phi) == 4
     assert (abs(phi["jaxik"].astype(float) - phi["published"].astype(float)) <= 0.05).all()
