@@ -184,42 +184,6 @@ def joint_frames_lane(chain: Chain, q):
     return _joint_frames(chain, q)
 
 
-def point_jacobians_lane(chain: Chain, q, rows, points, frames=None):
-    """Linear Jacobians ``(K, 3, dof)`` of world points ``points (K, 3)``, point ``k`` fixed
-    to the child link frame of chain row ``rows[k]`` (static; ``-1``: the base, a zero
-    Jacobian): column ``j`` is the sum over the joints of ``q_j`` on the row's path of
-    ``z x (x - o)`` (revolute) or ``z`` (prismatic), times a mimic joint's multiplier, as in
-    :func:`jacobian_lane`. ``frames`` from :func:`joint_frames_lane` avoids computing them
-    again."""
-    A = (frames if frames is not None else _joint_frames(chain, q))[0]
-    K = points.shape[0]
-    cols = [None] * chain.dof
-    qi = chain.q_index
-    paths = [set(chain.ancestors(r)) if r >= 0 else set() for r in rows]
-    mult = jnp.asarray(chain.mimic_multiplier, q.dtype) if chain.has_mimic else None
-    for i, kind in enumerate(chain.kinds):
-        on = np.asarray([i in pth for pth in paths], bool)
-        if kind == FIXED or not on.any():
-            continue
-        R, o = A[i]
-        z = R[:, 2]
-        if kind == REVOLUTE:
-            v = points - o
-            col = jnp.stack([z[1] * v[:, 2] - z[2] * v[:, 1], z[2] * v[:, 0] - z[0] * v[:, 2],
-                             z[0] * v[:, 1] - z[1] * v[:, 0]], axis=-1)
-        else:
-            col = jnp.broadcast_to(z, points.shape)
-        col = jnp.where(jnp.asarray(on)[:, None], col, 0.0)
-        if chain.is_mimic(i):
-            col = mult[i] * col
-        j = qi[i]
-        cols[j] = col if cols[j] is None else cols[j] + col
-    zero = jnp.zeros((K, 3), points.dtype)
-    if not cols:
-        return jnp.zeros((K, 3, 0), points.dtype)
-    return jnp.stack([zero if c is None else c for c in cols], axis=-1)
-
-
 def link_frames_lane(chain: Chain, q, rows=None, frames=None):
     """World ``(R (3, 3), p (3,))`` of the child link frame of each row in ``rows`` (default
     all; ``-1``: the base frame) for one configuration ``q (dof,)``, as a list (no batch axes,

@@ -370,3 +370,45 @@ def test_strict_is_deprecated_and_changes_nothing_with_the_default_config(capsys
         main(["solve", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--strict deprecated, changes nothing with the default config" in text
+
+
+def test_solve_with_a_collision_model_and_a_world(tmp_path, capsys):
+    """``--collision MODEL.json --world SCENE.json --margin M``: every success is clear of
+    the world by the margin, re-checked here in numpy from the link frames (sphere centres
+    placed by hand, plane distances written out); bad combinations name their flag."""
+    import pandas as pd
+
+    import jaxik.collision as col
+
+    puma = jaxik.load_robot("puma")
+    model = col.CollisionModel.from_links({"forearm": ("link3", [[0.0, 0.0, 0.0, 0.08]]),
+                                           "wrist": ("link6", [[0.0, 0.0, 0.05, 0.05]])})
+    world = col.World(planes=([[0.0, 0.0, 1.0]], [-0.2]))      # the floor 0.2 m below
+    m, w = tmp_path / "m.json", tmp_path / "w.json"
+    model.save(m)
+    world.save(w)
+    out = tmp_path / "c.csv"
+    assert main(["solve", "--robot", "puma", "--random", "24", "--seed", "5", "--collision",
+                 str(m), "--world", str(w), "--margin", "0.01", "--no-warm", "--quiet",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "collision: CollisionModel(" in text and "margin 0.01 m" in text
+    df = pd.read_csv(out)
+    ok = df["success"].to_numpy()
+    assert ok.sum() >= 12
+    q = df[[f"q_{n}" for n in puma.active_joint_names]].to_numpy()
+    L = np.asarray(jaxik.link_poses(puma, q))                  # (N, links, 4, 4)
+    for link, (x, y, z, r) in (("link3", (0, 0, 0, 0.08)), ("link6", (0, 0, 0.05, 0.05))):
+        F = L[:, puma.link_names.index(link)]
+        c = F[:, :3, :3] @ np.array([x, y, z]) + F[:, :3, 3]
+        assert np.all(c[ok, 2] - (-0.2) - r >= 0.01 - 1e-12)    # n . c - offset - r
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "jaxik-world", "box": {}}')
+    for argv, match in (
+            (["--world", str(w)], "--world needs the robot's sphere model"),
+            (["--collision", str(m), "--srdf", "x.srdf"], "--collision: a saved model"),
+            (["--collision", str(m), "--world", str(bad)], "--world .*unknown key"),
+            (["--collision", str(m), "--margin", "-1"], "--margin must be"),
+            (["--collision", str(tmp_path / "none.json")], "--collision cannot read")):
+        with pytest.raises(SystemExit, match=match):
+            main(["solve", "--robot", "puma", "--random", "2", "--quiet", *argv])

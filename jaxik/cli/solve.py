@@ -3,6 +3,8 @@
     jaxik solve --robot pa10 --random 10000 --seed 0
     jaxik solve --robot pa10 --targets poses.csv --out solutions.csv --config "JPI-VJM(TM)"
     jaxik solve --urdf arm.urdf --base-link base --tip-link tool0 --targets poses.npz
+    jaxik solve --urdf panda.urdf --tip-link panda_hand --srdf panda.srdf --world scene.json \
+        --targets poses.npz --margin 0.01
     jaxik solve --robot pa10 --targets big.npz --out result.parquet --chunk 65536 [--resume]
     jaxik solve --robot pa10 --targets big.parquet --out result.parquet --distributed \
         --coordinator host0:1234 --num-processes 4 --process-id 0
@@ -23,6 +25,7 @@ import time
 
 import numpy as np
 
+from .collision import add_collision_args, collision_options, wants_collision_options
 from .model import add_model_args, load_model
 from .targets import FORMATS, load_targets
 from .usage import int_at_least, zero_based
@@ -31,7 +34,8 @@ __all__ = ["add_solve_parser", "run_solve", "check_out_path", "read_targets", "F
 
 #: library argument -> flag, for the messages of the library's own checks
 FLAGS = {"T_target": "--targets", "config": "--config", "seeds": "--seeds",
-         "chunk_size": "--chunk", "seed": "--seed", "max_iters": "--mni"}
+         "chunk_size": "--chunk", "seed": "--seed", "max_iters": "--mni",
+         "collision": "--collision", "world": "--world", "margin": "--margin"}
 
 
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
@@ -86,6 +90,7 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --distributed: number of processes")
     p.add_argument("--process-id", type=int_at_least(0), default=None, metavar="I",
                    help="with --distributed: this process's id, 0 .. P-1")
+    add_collision_args(p)
     p.add_argument("--float32", action="store_true", help="compute in float32")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--no-warm", action="store_true",
@@ -161,9 +166,14 @@ def run_solve(args) -> int:
               file=sys.stderr)
     if args.out:
         check_out_path(args.out)
+    wants_collision = wants_collision_options(args)
+    if streaming and wants_collision:
+        raise ValueError("--collision / --srdf / --world / --margin: not available in a "
+                         "stream (--targets with a .parquet --out); write a .csv or .npz")
     if streaming:
         return _run_stream(args)
     chain = load_model(args)
+    collision = collision_options(args, chain) if wants_collision else {}
     dtype = np.float32 if args.float32 else np.float64
     if args.random is not None:
         q = chain.random_q(args.random, seed=args.seed)
@@ -175,7 +185,7 @@ def run_solve(args) -> int:
     def run():
         t0 = time.perf_counter()
         r = jaxik.solve_batch(chain, T, config=cfg, chunk_size=args.chunk, seed=args.seed,
-                              progress=not args.quiet, seeds=seeds, **extra)
+                              progress=not args.quiet, seeds=seeds, **extra, **collision)
         jax.block_until_ready(r)
         return r, time.perf_counter() - t0
 
@@ -191,6 +201,9 @@ def run_solve(args) -> int:
           f"{f', seeds {shown}' if shown else ''}, success at "
           f"{float(np.asarray(cfg.pos_tol)):.3g} m / {float(np.asarray(cfg.rot_tol)):.3g} rad "
           f"({cfg.criterion} criterion)")
+    if collision:
+        print(f"collision: {collision['collision']!r}, world {collision['world']!r}, margin "
+              f"{collision['margin']:g} m")
     print(f"success {100 * df['success'].mean():.2f} %  (pose reached "
           f"{100 * df['reached'].mean():.2f} %, in range {100 * df['in_range'].mean():.2f} %)")
     if dt_warm is None:

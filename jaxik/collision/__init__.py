@@ -12,13 +12,14 @@ The package sits on the kinematics floor (it uses forward kinematics, nothing ab
 """
 
 from .build import from_urdf
-from .signed_distance import (Distances, distance, distances, distances_lane,
-                              row_distances_jacobian_lane, row_distances_lane, sphere_box, sphere_capsule, sphere_centres,
-                              sphere_plane, sphere_sphere)
+from .rows import point_jacobians_lane, row_distances_jacobian_lane, row_distances_lane
+from .signed_distance import (Distances, distance, distances, distances_lane, sphere_box,
+                              sphere_capsule, sphere_centres, sphere_plane, sphere_sphere)
 from .model import CollisionModel, load
 from .rehome import held_at
-from .world import World
+from .world import World, load_world
 
-__all__ = ["from_urdf", "CollisionModel", "load", "held_at", "World", "distance", "distances",
-           "distances_lane", "row_distances_lane", "row_distances_jacobian_lane", "Distances", "sphere_centres",
+__all__ = ["from_urdf", "CollisionModel", "load", "held_at", "World", "load_world", "distance", "distances",
+           "distances_lane", "row_distances_lane", "row_distances_jacobian_lane",
+           "point_jacobians_lane", "Distances", "sphere_centres",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]

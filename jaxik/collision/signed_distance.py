@@ -24,14 +24,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..chain import Chain
-from ..kinematics import (check_q, joint_frames_lane, link_frames_lane,
-                          point_jacobians_lane)
+from ..kinematics import check_q, link_frames_lane
 from ..rotations import fsum_prod
 from .model import CollisionModel
 from .world import World
 
-__all__ = ["distance", "distances", "distances_lane", "row_distances_lane",
-           "row_distances_jacobian_lane", "sphere_centres",
+__all__ = ["distance", "distances", "distances_lane", "sphere_centres", "layout", "Layout",
            "Distances",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]
 
@@ -47,7 +45,7 @@ class Distances(NamedTuple):
     world: jax.Array
 
 
-def _norm(v):
+def norm(v):
     # fixed-order sums (jaxik.rotations.fsum): a lane's distances do not depend on the batch
     s = fsum_prod(v, v, axis=-1)
     pos = s > 0
@@ -56,14 +54,14 @@ def _norm(v):
 
 def sphere_sphere(c1, r1, c2, r2):
     """Signed distance between spheres (broadcasting)."""
-    return _norm(c1 - c2) - r1 - r2
+    return norm(c1 - c2) - r1 - r2
 
 
 def sphere_box(c, r, centre, half, R):
     """Signed distance from spheres ``(c (..., 3), r)`` to boxes (broadcasting)."""
     p = fsum_prod(R, (c - centre)[..., :, None], axis=-2)      # R^T (c - centre)
     u = jnp.abs(p) - half
-    return _norm(jnp.maximum(u, 0.0)) + jnp.minimum(jnp.max(u, axis=-1), 0.0) - r
+    return norm(jnp.maximum(u, 0.0)) + jnp.minimum(jnp.max(u, axis=-1), 0.0) - r
 
 
 def sphere_capsule(c, r, a, b, rc):
@@ -72,7 +70,7 @@ def sphere_capsule(c, r, a, b, rc):
     L2 = fsum_prod(ab, ab, axis=-1)
     t = fsum_prod(c - a, ab, axis=-1) / jnp.where(L2 > 0, L2, 1.0)
     t = jnp.clip(jnp.where(L2 > 0, t, 0.0), 0.0, 1.0)
-    return _norm(c - (a + t[..., None] * ab)) - rc - r
+    return norm(c - (a + t[..., None] * ab)) - rc - r
 
 
 def sphere_plane(c, r, n, offset):
@@ -131,7 +129,7 @@ def layout(chain: Chain, model: CollisionModel) -> Layout:
     return Layout(used, link_slot, il, lmask, pa, pb)
 
 
-def _link_frames(chain, q, lay, joint_frames=None):
+def link_frames(chain, q, lay, joint_frames=None):
     """``(R (L, 3, 3), p (L, 3))``: the frame of each model link."""
     frames = link_frames_lane(chain, q, lay.used, joint_frames)
     R = jnp.stack([frames[i][0] for i in lay.link_slot])
@@ -148,7 +146,7 @@ def _local_spheres(model, lay, dtype):
     return c, r
 
 
-def _place(R, p, c):
+def place(R, p, c):
     """World positions of local points ``c (L, ..., 3)`` on frames ``(R (L, 3, 3), p (L, 3))``."""
     extra = c.ndim - 2
     Rb = R.reshape(R.shape[:1] + (1,) * extra + (3, 3))
@@ -157,13 +155,13 @@ def _place(R, p, c):
 
 
 def _sphere_centres_lane(chain, model, q, lay):
-    R, p = _link_frames(chain, q, lay)
+    R, p = link_frames(chain, q, lay)
     c, _ = _local_spheres(model, lay, q.dtype)
-    X = _place(R, p, c)[lay.lmask]               # (S, 3), link by link
+    X = place(R, p, c)[lay.lmask]               # (S, 3), link by link
     return X[np.argsort(lay.il[lay.lmask], kind="stable")]           # in the model's order
 
 
-def _world_columns(world: World, dtype):
+def world_columns(world: World, dtype):
     """The world's objects by kind, in column order: ``[(kind, arrays), ...]``."""
     cast = lambda t: tuple(jnp.asarray(v).astype(dtype) for v in t)  # noqa: E731
     out = []
@@ -174,7 +172,7 @@ def _world_columns(world: World, dtype):
     return out
 
 
-def _to_objects(kind, arrays, X, r):
+def to_objects(kind, arrays, X, r):
     """Signed distances of spheres ``(X (..., n, 3), r (..., n))`` to the ``n`` objects of
     one kind, sphere ``[..., k]`` to object ``k``."""
     if kind == "spheres":
@@ -189,17 +187,17 @@ def _to_objects(kind, arrays, X, r):
 def _world_lane(X, r, world: World, dtype):
     """Distances (..., K) of the world-frame spheres ``(X (..., 3), r (...))`` to the world's
     objects (every sphere to every object)."""
-    cols = [_to_objects(kind, tuple(a[None] if a.ndim else a for a in arrays),
+    cols = [to_objects(kind, tuple(a[None] if a.ndim else a for a in arrays),
                         X[..., None, :], r[..., None])
-            for kind, arrays in _world_columns(world, dtype)]
+            for kind, arrays in world_columns(world, dtype)]
     return jnp.concatenate(cols, axis=-1) if cols else jnp.zeros(X.shape[:-1] + (0,), dtype)
 
 
-def _values(R, p, model, world, lay):
+def sphere_values(R, p, model, world, lay):
     """The values pass on the links' frames ``(R (L, 3, 3), p (L, 3))``: ``(local spheres
     (c (L, w, 3), r (L, w)), self (P, w, w), world (L, w, K))``, padding at ``inf``."""
     c, r = _local_spheres(model, lay, p.dtype)
-    X = _place(R, p, c)                                               # (L, w, 3)
+    X = place(R, p, c)                                               # (L, w, 3)
     m = jnp.asarray(lay.lmask)
     inf = jnp.asarray(jnp.inf, p.dtype)
     D = W = None
@@ -216,26 +214,13 @@ def distances_lane(chain: Chain, model: CollisionModel, q, world: World | None =
     """:class:`Distances` of one configuration ``q (dof,)`` and one world (no batch axes, no
     input checks): the building block a solver ``vmap``s over its lanes."""
     lay = layout(chain, model)
-    _, D, W = _values(*_link_frames(chain, q, lay), model, world, lay)
+    _, D, W = sphere_values(*link_frames(chain, q, lay), model, world, lay)
     inf = jnp.asarray(jnp.inf, q.dtype)
     self_d = (jnp.zeros((0,), q.dtype) if D is None
               else _fmin(D.reshape(D.shape[0], -1), 1))
     world_d = jnp.zeros((model.n_links, 0), q.dtype) if W is None else _fmin(W, 1)
     low = jnp.minimum(jnp.min(self_d, initial=inf), jnp.min(world_d, initial=inf))
     return Distances(low, self_d, world_d)
-
-
-def _first_min(d, axis):
-    """``(value, index)`` of the first minimum along a short ``axis``, as a chain of
-    elementwise compare-and-selects (XLA's CPU reductions over a short inner axis are several
-    times slower here, and a chain is the same bits in any batch)."""
-    d = jnp.moveaxis(d, axis, 0)
-    best, idx = d[0], jnp.zeros(d.shape[1:], jnp.int32)
-    for k in range(1, d.shape[0]):
-        take = d[k] < best
-        best = jnp.where(take, d[k], best)
-        idx = jnp.where(take, k, idx)
-    return best, idx
 
 
 def _fmin(d, axis):
@@ -245,118 +230,6 @@ def _fmin(d, axis):
     for k in range(1, d.shape[0]):
         best = jnp.minimum(best, d[k])
     return best
-
-
-def _pick(idx, table, axis):
-    """``table`` taken at ``idx`` along ``axis`` (``idx`` has ``table``'s shape without that
-    axis and its trailing ones, e.g. ``table (P, w, 3)``, ``axis=1``, ``idx (lanes..., P)``),
-    as a chain of selects: entry ``k`` where ``idx == k``."""
-    t = jnp.moveaxis(table, axis, 0)
-    out = None
-    for k in range(t.shape[0]):
-        sel = (idx == k).reshape(idx.shape + (1,) * (t[k].ndim - idx.ndim))
-        out = jnp.where(sel, t[k], 0.0 if out is None else out)
-    return out
-
-
-def _closest(model, q, world, lay, R, p):
-    """The closest sphere of each row, chosen on values with no derivative: ``(self, world)``
-    with ``self = (ca, ra, cb, rb)`` (local centres ``(P, 3)`` and radii of each pair's two
-    spheres) and ``world = (cs (L, K, 3), rs (L, K))`` (each link's sphere closest to each
-    object), None where the model has no pairs or the world no objects. A centre is picked
-    in its link's frame (a chain of selects over constants), so it carries no derivative."""
-    sg = jax.lax.stop_gradient
-    (c, r), D, W = sg(_values(sg(R), sg(p), sg(model), sg(world), lay))
-    pair = obj = None
-    if D is not None:
-        a, b = lay.pair_a, lay.pair_b
-        P, w = D.shape[0], D.shape[1]
-        _, k = _first_min(D.reshape(P, w * w), 1)                     # (P,) in a * w + b
-        ka, kb = k // w, k % w
-        pair = (_pick(ka, c[a], 1), _pick(ka, r[a], 1), _pick(kb, c[b], 1), _pick(kb, r[b], 1))
-    if W is not None:
-        _, k = _first_min(W, 1)                                       # (L, K)
-        obj = (_pick(k, c[:, :, None, :], 1), _pick(k, r[:, :, None], 1))
-    return pair, obj
-
-
-def _object_rows(world, X, rs, dtype):
-    """``(L, K)``: sphere ``(X[l, k], rs[l, k])`` to object ``k``."""
-    cols, o = [], 0
-    for kind, arrays in _world_columns(world, dtype):
-        n = arrays[0].shape[0]
-        cols.append(_to_objects(kind, arrays, X[:, o:o + n], rs[:, o:o + n]))
-        o += n
-    return jnp.concatenate(cols, axis=1)
-
-
-def row_distances_lane(chain: Chain, model: CollisionModel, q, world: World | None = None):
-    """The distances of one configuration ``q (dof,)``, one per *row*: each self-collision
-    pair (``model.pair_names`` order), then each (link, world object) (link-major), as
-    ``(n_pairs + n_links * n_objects,)``; ``inf`` for a link without spheres. The values are
-    :func:`distances_lane`'s. Derivatives follow only each row's closest pair of spheres
-    (:func:`row_distances_jacobian_lane` gives them in closed form)."""
-    lay = layout(chain, model)
-    R, p = _link_frames(chain, q, lay)
-    pair, obj = _closest(model, q, world, lay, R, p)
-    inf = jnp.asarray(jnp.inf, q.dtype)
-    has = jnp.asarray(lay.lmask.any(axis=1))
-    out = []
-    if pair is not None:
-        a, b = lay.pair_a, lay.pair_b
-        ca, ra, cb, rb = pair
-        d = sphere_sphere(_place(R[a], p[a], ca), ra, _place(R[b], p[b], cb), rb)
-        out.append(jnp.where(has[a] & has[b], d, inf))
-    if obj is not None:
-        cs, rs = obj
-        Wd = _object_rows(world, _place(R, p, cs), rs, q.dtype)
-        out.append(jnp.where(has[:, None], Wd, inf).reshape(-1))
-    if not out:
-        return jnp.zeros((0,), q.dtype)
-    return jnp.concatenate(out)
-
-
-def row_distances_jacobian_lane(chain: Chain, model: CollisionModel, q,
-                                world: World | None = None):
-    """:func:`row_distances_lane`'s values and their Jacobian ``(R, dof)`` with respect to
-    ``q``, in closed form: a row's derivative is the gradient of its distance with respect
-    to its sphere centres (the unit line of centres for a pair; one reverse pass through the
-    sphere-object formulas for the world) times the centres' point Jacobians
-    (:func:`jaxik.kinematics.point_jacobians_lane`). Zero rows where the distance is
-    ``inf``."""
-    lay = layout(chain, model)
-    frames = joint_frames_lane(chain, q)
-    R, p = _link_frames(chain, q, lay, frames)
-    pair, obj = _closest(model, q, world, lay, R, p)
-    rows_of = np.asarray(lay.used, np.int32)[lay.link_slot]           # chain row per link
-    inf = jnp.asarray(jnp.inf, q.dtype)
-    has = jnp.asarray(lay.lmask.any(axis=1))
-    out, jac = [], []
-    if pair is not None:
-        a, b = lay.pair_a, lay.pair_b
-        ca, ra, cb, rb = pair
-        Xa, Xb = _place(R[a], p[a], ca), _place(R[b], p[b], cb)
-        v = Xa - Xb
-        nv = _norm(v)
-        u = v / jnp.where(nv > 0, nv, 1.0)[:, None]                  # 0 at coincident centres
-        Ja = point_jacobians_lane(chain, q, rows_of[a], Xa, frames)
-        Jb = point_jacobians_lane(chain, q, rows_of[b], Xb, frames)
-        ok = has[a] & has[b]
-        out.append(jnp.where(ok, nv - ra - rb, inf))
-        jac.append(jnp.where(ok[:, None], fsum_prod(u[..., None], Ja - Jb, axis=-2), 0.0))
-    if obj is not None:
-        cs, rs = obj
-        X = _place(R, p, cs)                                          # (L, K, 3)
-        L, K = X.shape[0], X.shape[1]
-        Wd, back = jax.vjp(lambda x: _object_rows(world, x, rs, q.dtype), X)
-        gX = back(jnp.ones_like(Wd))[0].reshape(L * K, 3)             # each row's own centre
-        J = point_jacobians_lane(chain, q, np.repeat(rows_of, K), X.reshape(L * K, 3), frames)
-        ok = jnp.repeat(has, K)
-        out.append(jnp.where(ok, Wd.reshape(-1), inf))
-        jac.append(jnp.where(ok[:, None], fsum_prod(gX[..., None], J, axis=-2), 0.0))
-    if not out:
-        return jnp.zeros((0,), q.dtype), jnp.zeros((0, q.shape[0]), q.dtype)
-    return jnp.concatenate(out), jnp.concatenate(jac)
 
 
 def _check(chain, model, world):

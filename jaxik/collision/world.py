@@ -20,11 +20,16 @@ rotations orthonormal with determinant +1 (to 1e-5), normals non-zero.
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["World"]
+__all__ = ["World", "load_world", "WORLD_FORMAT"]
+
+#: the ``"format"`` of a saved world (:meth:`World.save`)
+WORLD_FORMAT = "jaxik-world"
 
 _PARTS = {"spheres": (("centres", 1), ("radii", 0)),
           "boxes": (("centres", 1), ("half_extents", 1), ("rotations", 2)),
@@ -122,6 +127,71 @@ class World:
     def __repr__(self) -> str:
         c = ", ".join(f"{k}={n}" for k, n in self.counts().items() if n)
         return f"World({c or 'empty'}, batch_shape={self.batch_shape})"
+
+    def save(self, path) -> None:
+        """Write the world as a small JSON file (one object per line, editable by hand; read
+        back by :func:`load_world`): ``{"format": "jaxik-world", "version": 1, "boxes":
+        {"centres": [...], "half_extents": [...], "rotations": [...]}, ...}`` with the kinds
+        and field names of the constructor (module docstring)."""
+        lines = ["{", f'  "format": {json.dumps(WORLD_FORMAT)},', '  "version": 1']
+        for kind, fields in _PARTS.items():
+            part = getattr(self, kind)
+            if part is None:
+                continue
+            if not all(_concrete(a) for a in part):
+                raise ValueError("world: a traced world cannot be saved")
+            body = ",\n".join(f'    {json.dumps(f)}: ' + json.dumps(np.asarray(a, np.float64)
+                                                                    .tolist())
+                               for (f, _), a in zip(fields, part))
+            lines[-1] += ","
+            lines.append(f'  {json.dumps(kind)}: {{\n{body}\n  }}')
+        lines.append("}")
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write("\n".join(lines) + "\n")
+
+
+def load_world(path) -> World:
+    """Read a world written by :meth:`World.save` (or by hand). Each kind is an object of
+    its constructor's fields; a box's ``rotations`` may be left out (axis-aligned boxes).
+    A ``ValueError`` names the file and the key that is wrong."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read world {path!r}: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != WORLD_FORMAT:
+        raise ValueError(f"{path!r} is not a jaxik world (its \"format\" must be "
+                         f"{WORLD_FORMAT!r})")
+    unknown = set(data) - set(_PARTS) - {"format", "version"}
+    if unknown:
+        raise ValueError(f"{path!r}: unknown key(s) {sorted(unknown)} (a world has "
+                         f"{', '.join(_PARTS)})")
+    parts = {}
+    for kind, fields in _PARTS.items():
+        if kind not in data:
+            continue
+        el = data[kind]
+        names = [f for f, _ in fields]
+        if not isinstance(el, dict):
+            raise ValueError(f"{path!r}: {kind!r} must be an object with {names}")
+        if kind == "boxes" and "rotations" not in el and "centres" in el:
+            el = dict(el, rotations=np.broadcast_to(
+                np.eye(3), np.shape(el["centres"])[:-1] + (3, 3)).tolist())
+        bad = set(el) - set(names)
+        missing = [f for f in names if f not in el]
+        if bad or missing:
+            raise ValueError(f"{path!r}: {kind!r} needs the fields {names}"
+                             + (f"; unknown {sorted(bad)}" if bad else "")
+                             + (f"; missing {missing}" if missing else ""))
+        try:
+            parts[kind] = tuple(np.asarray(el[f], np.float64) for f in names)
+        except (TypeError, ValueError):
+            raise ValueError(f"{path!r}: {kind!r} fields must be (nested lists of) "
+                             f"numbers") from None
+    try:
+        return World(**parts)
+    except ValueError as exc:
+        raise ValueError(f"{path!r}: {exc}") from None
 
 
 def _flatten(w: World):

@@ -30,8 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..collision.model import CollisionModel
-from ..collision.signed_distance import (layout, row_distances_jacobian_lane,
-                                         row_distances_lane)
+from ..collision.rows import row_distances_jacobian_lane, row_distances_lane
+from ..collision.signed_distance import layout
 from ..collision.world import World
 
 __all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows"]
