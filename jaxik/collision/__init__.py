@@ -5,8 +5,12 @@
   ``trimesh``), and the link pairs checked for self-collision (adjacent, SRDF-disabled and
   never-touching pairs dropped); :meth:`CollisionModel.save` / :func:`load` (JSON);
 * :class:`World`: spheres, boxes, capsules and planes, optionally one world per target;
+  :meth:`World.save` / :func:`load_world` (JSON);
 * :func:`distance` / :func:`distances`: the smallest signed distance and the per-pair values,
-  pure jax, batched over ``q``, differentiable.
+  pure jax, batched over ``q``, differentiable;
+* :func:`row_distances_lane` / :func:`row_distances_jacobian_lane`: the rows a solver adds
+  to its residual (the closest sphere pair per pair of links and per link and obstacle),
+  with their Jacobian in closed form.
 
 The package sits on the kinematics floor (it uses forward kinematics, nothing above it).
 """

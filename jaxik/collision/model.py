@@ -20,6 +20,7 @@ import jax
 import numpy as np
 
 from ..chain import Label
+from .files import read_json
 
 __all__ = ["CollisionModel", "load", "FORMAT"]
 
@@ -146,14 +147,7 @@ class CollisionModel:
 
 def load(path) -> CollisionModel:
     """Read a model written by :meth:`CollisionModel.save` (possibly edited by hand)."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read collision model {path!r}: {exc}") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ValueError(f"{path!r} is not a jaxik collision model (its \"format\" must be "
-                         f"{FORMAT!r})")
+    data = read_json(path, FORMAT, "collision model")
     if not isinstance(data.get("links"), list):
         raise ValueError(f"{path!r}: \"links\" must be a list of {{name, frame, spheres}}")
     links, report = {}, []

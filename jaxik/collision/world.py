@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .files import read_json
+
 __all__ = ["World", "load_world", "WORLD_FORMAT"]
 
 #: the ``"format"`` of a saved world (:meth:`World.save`)
@@ -154,14 +156,7 @@ def load_world(path) -> World:
     """Read a world written by :meth:`World.save` (or by hand). Each kind is an object of
     its constructor's fields; a box's ``rotations`` may be left out (axis-aligned boxes).
     A ``ValueError`` names the file and the key that is wrong."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read world {path!r}: {exc}") from None
-    if not isinstance(data, dict) or data.get("format") != WORLD_FORMAT:
-        raise ValueError(f"{path!r} is not a jaxik world (its \"format\" must be "
-                         f"{WORLD_FORMAT!r})")
+    data = read_json(path, WORLD_FORMAT, "world")
     unknown = set(data) - set(_PARTS) - {"format", "version"}
     if unknown:
         raise ValueError(f"{path!r}: unknown key(s) {sorted(unknown)} (a world has "
