@@ -180,7 +180,8 @@ def jacobian_lane(chain: Chain, q, ee: int = 0):
 
 def joint_frames_lane(chain: Chain, q):
     """The joint frames of one configuration ``q (dof,)``, computed once for
-    :func:`link_frames_lane` and :func:`point_jacobians_lane` (an opaque value)."""
+    :func:`link_frames_lane` and :func:`jaxik.collision.point_jacobians_lane` (an opaque
+    value)."""
     return _joint_frames(chain, q)
 
 

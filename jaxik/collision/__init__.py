@@ -23,7 +23,8 @@ from .model import CollisionModel, load
 from .rehome import held_at
 from .world import World, load_world
 
-__all__ = ["from_urdf", "CollisionModel", "load", "held_at", "World", "load_world", "distance", "distances",
+__all__ = ["from_urdf", "CollisionModel", "load", "held_at", "World", "load_world", "distance",
+           "distances",
            "distances_lane", "row_distances_lane", "row_distances_jacobian_lane",
            "point_jacobians_lane", "Distances", "sphere_centres",
            "sphere_sphere", "sphere_box", "sphere_capsule", "sphere_plane"]

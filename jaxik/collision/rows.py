@@ -25,8 +25,8 @@ def point_jacobians_lane(chain: Chain, q, rows, points, frames=None):
     to the child link frame of chain row ``rows[k]`` (static; ``-1``: the base, a zero
     Jacobian): column ``j`` is the sum over the joints of ``q_j`` on the row's path of
     ``z x (x - o)`` (revolute) or ``z`` (prismatic), times a mimic joint's multiplier, as in
-    :func:`jaxik.kinematics.jacobian_lane`. ``frames`` from :func:`jaxik.kinematics.joint_frames_lane` avoids computing them
-    again."""
+    :func:`jaxik.kinematics.jacobian_lane`. ``frames`` from
+    :func:`jaxik.kinematics.joint_frames_lane` avoids computing them again."""
     A = (frames if frames is not None else joint_frames_lane(chain, q))[0]
     K = points.shape[0]
     cols = [None] * chain.dof

@@ -15,8 +15,8 @@ a hinge: zero (with a zero Jacobian row) wherever the pair is ``activation`` cle
 margin, so at such a solution the residual, its Jacobian and the pose precision are the pose
 task's alone. Closer pairs push apart inside the same damped least-squares step. The
 Jacobian row is ``-sqrt(weight) dd/dq`` where active, in closed form through the closest
-sphere pair (:func:`jaxik.collision.row_distances_jacobian_lane`). Success is judged on the distance itself (:func:`clearance` ``>=
-margin``), not on the rows.
+sphere pair (:func:`jaxik.collision.row_distances_jacobian_lane`). Success is judged on the
+distance itself (:func:`clearance` ``>= margin``), not on the rows.
 """
 
 from __future__ import annotations
