@@ -20,7 +20,8 @@ meshes, every pair the SRDF does not disable, plus the world's objects as coal s
 
 Columns per scene and size: ``ok %`` the collision-aware solve's successes (pose at 1e-6 m /
 1e-6 rad re-checked from FK by ``benchkit.recheck``), ``false`` its claims that collide on the
-meshes (must be 0), ``solves/s`` its warm rate; ``plain /s`` jaxik's plain ``solve_batch`` alone
+meshes (must be 0), ``solves/s`` its warm rate (best of ``--repeat`` passes; ``ratio`` this
+over the plain rate); ``plain /s`` jaxik's plain ``solve_batch`` alone (best of as many)
 and ``plain coll %`` the share of its answers that collide on the meshes; ``retry ok %`` and
 ``retry /s`` solve-then-check-and-retry: the plain solve, every answer checked on the meshes,
 the rejected ones solved again with the next seed (up to ``--retries`` rounds), the mesh
@@ -198,10 +199,12 @@ def run_scene(name, args):
         t = time.perf_counter()
         jax.block_until_ready(jaxik.solve_batch(chain, warm, **kw).q)
         comp = time.perf_counter() - t
-        t = time.perf_counter()
-        r = jaxik.solve_batch(chain, T, **kw)
-        jax.block_until_ready(r.q)
-        dt = time.perf_counter() - t
+        dt = float("inf")
+        for _ in range(args.repeat):        # best of the passes (a shared, noisy machine)
+            t = time.perf_counter()
+            r = jaxik.solve_batch(chain, T, **kw)
+            jax.block_until_ready(r.q)
+            dt = min(dt, time.perf_counter() - t)
         claim = np.asarray(r.success)
         pose = benchkit.recheck(chain, r.q, T, claim)
         qc = np.asarray(r.q)
@@ -210,10 +213,12 @@ def run_scene(name, args):
         false = int(np.sum(claim & (mesh.collides(qc) | ~good)))
         # plain solve, then check on the meshes and retry
         jax.block_until_ready(jaxik.solve_batch(chain, warm).q)
-        t = time.perf_counter()
-        p = jaxik.solve_batch(chain, T)
-        jax.block_until_ready(p.q)
-        dp = time.perf_counter() - t
+        dp = float("inf")
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            p = jaxik.solve_batch(chain, T)
+            jax.block_until_ready(p.q)
+            dp = min(dp, time.perf_counter() - t)
         t = time.perf_counter()
         ok = np.asarray(p.success).copy()
         bad = mesh.collides(np.asarray(p.q))
@@ -245,6 +250,8 @@ def main(argv=None):
     ap.add_argument("--margin", type=float, default=0.0)
     ap.add_argument("--retries", type=int, default=4)
     ap.add_argument("--fp-samples", type=int, default=2000)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed passes of each solve (the best is reported)")
     args = ap.parse_args(argv)
     args.sizes = [int(s) for s in args.sizes.split(",")]
     import jax

@@ -54,7 +54,8 @@ from ..solvers.driver import init_lane, lane_result, run_lane, start_point
 from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
 from .pool_bank import BANK_SIZE, bank_starts, collision_free_bank, make_bank, start_range
-from .pool_lanes import ROUND_ITERS, empty_lanes, run_round
+from .pool_lanes import ROUND_ITERS, empty_lanes, judge_ends, run_round
+from .pool_screen import screened_pool, screens
 
 __all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS", "TARGETS_PER_LANE"]
 
@@ -103,7 +104,27 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     the starts of trial 0 (None: the seed-bank starts); ``bank``: :func:`make_bank` of this
     chain, seed and dtype (None: built here; ``bank_size=0``: random first starts). Returns an
     :class:`IKResult`; with ``stats=True`` also a dict with the number of loop iterations
-    (``steps``) and of lane evaluations spent on targets (``lane_iters``)."""
+    (``steps``) and of lane evaluations spent on targets (``lane_iters``).
+
+    A collision constraint (``cfg.collision``) runs screening trials first, then
+    constrained ones for the targets they leave (:mod:`jaxik.multistart.pool_screen`)."""
+    task = getattr(cfg, "collision", None)
+    if q0 is None and bank_size:
+        if bank is None:
+            bank = make_bank(chain, seed, T.dtype, cfg.ee, bank_size)
+        bank = collision_free_bank(chain, cfg, bank)   # a collision constraint: free starts
+    if task is None or not task.iterate or not task.retell or int(max_trials) < 2:
+        return _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size,
+                     stats, None)
+    return screened_pool(_pool, lanes_for, chain, cfg, T, valid, seed, max_trials, q0, bank,
+                         lanes, bank_size, stats)
+
+
+def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, stats,
+          start0):
+    """One restart pool (:func:`pool_solve`) with ``cfg`` as it is (``bank``: ranked for
+    its collision constraint already); ``start0 = (use (N,), q (N, dof))``: trial 0 of the
+    targets of ``use`` starts at their ``q``."""
     count_trace("multistart.pool")
     dtype = T.dtype
     N = T.shape[0]
@@ -118,15 +139,14 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
     if q0 is not None:
         first = q0.astype(dtype)
     elif bank_size:
-        if bank is None:
-            bank = make_bank(chain, seed, dtype, cfg.ee, bank_size)
-        bank = collision_free_bank(chain, cfg, bank)   # a collision constraint: free starts
         near = bank_starts(bank, Ts, min(BANK_TRIALS, bank[0].shape[0]), valid)
         near = near if near.ndim == 3 else near[:, None]
         first = near[:, 0]
     else:
         first = jax.vmap(lambda h: random_start(h, jnp.zeros((), jnp.int32), slo,
                                                 shi))(hashes)
+    if start0 is not None:
+        first = jnp.where(start0[0][:, None], start0[1].astype(dtype), first)
     starts = jax.vmap(random_start, in_axes=(0, 0, None, None))
 
     def trial_starts(g, trial):
@@ -172,7 +192,9 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         out_q=jnp.concatenate([first, jnp.zeros((1, n), dtype)]),
         out_m=jnp.full((N + 1,), jnp.inf, dtype), out_bt=jnp.full((N + 1,), big, i32),
         out_st=jnp.full((N + 1,), Status.MAX_ITERATIONS, i32),
-        trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32))
+        trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32),
+        judged=jnp.zeros((P,), bool))
+    screen = screens(cfg)
 
     def more_work(s):
         return (s["head"] < s["items"]) | ((s["base"] + s["copies"] < K) &
@@ -190,7 +212,12 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
         work = s["work"] + jnp.sum(jnp.where(tid >= 0, spent, 0), dtype=i32)
         g = jnp.where(tid >= 0, tid, N)
         active = (tid >= 0) & (trial < s["win"][g])
-        fin = active & L.done
+        judged, pending = s["judged"], jnp.zeros((P,), bool)
+        if screen:  # trials that reached the pose: judged on their clearance
+            want = active & L.done & L.ok & ~judged
+            L, now = judge_ends(chain, cfg, L, want, max(1, P // 4))
+            judged, pending = judged | now, want & ~now
+        fin = active & L.done & ~pending
         success = fin & L.ok
         ended = fin & ~L.ok
         # every trial that finished records its iteration count under its own number
@@ -253,7 +280,8 @@ def pool_solve(chain: Chain, cfg: SolverConfig, T, valid, seed, max_trials, q0=N
                     tid=tid, trial=trial,
                     order=order, R=R, items=items, head=head, base=base, copies=copies,
                     closed=closed, win=win, out_q=out_q, out_m=out_m, out_bt=out_bt,
-                    out_st=out_st, trial_it=trial_it, steps=s["steps"] + 1, work=work)
+                    out_st=out_st, trial_it=trial_it, steps=s["steps"] + 1, work=work,
+                    judged=judged & ~take)
 
     s = jax.lax.while_loop(cond, body, s0)
     win = s["win"][:N]
@@ -298,6 +326,11 @@ def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
         t = c["t"]
         q0 = trial_starts(jnp.zeros((1,), i32), t[None])[0]
         L = run_lane(chain, cfg, Tt, init_lane(chain, cfg, Tt, q0))
+        if screens(cfg):   # a trial that reached the pose: judged on its clearance
+            hit = L.ok & (frames.clearance(chain, cfg, L.q) <
+                          jnp.asarray(cfg.collision.margin).astype(Tt.dtype))
+            L = L._replace(ok=L.ok & ~hit, status=jnp.where(hit, Status.IN_COLLISION,
+                                                            L.status))
         ok = L.ok
         better = ~ok & (L.best_merit < c["best_m"])
         return dict(t=t + 1, done=ok | (t + 1 >= K),
@@ -317,3 +350,4 @@ def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
     if stats:
         return res, dict(steps=c["t"], lane_iters=c["work"])
     return res
+

@@ -16,8 +16,9 @@ import jax.numpy as jnp
 
 from ..solvers import frames
 from ..solvers.driver import LaneState, init_lane, step_lane
+from ..solvers.result import Status
 
-__all__ = ["ROUND_ITERS", "empty_lanes", "run_round"]
+__all__ = ["ROUND_ITERS", "empty_lanes", "run_round", "judge_ends"]
 
 #: iterations between two refills of the lanes
 ROUND_ITERS = 3
@@ -44,3 +45,25 @@ def run_round(chain, cfg, lanes: LaneState, T, fresh, x_start) -> LaneState:
         return step(T, L, fresh & (i == 0), x_start)
 
     return jax.lax.fori_loop(0, ROUND_ITERS, body, lanes)
+
+
+def judge_ends(chain, cfg, lanes: LaneState, want, capacity: int):
+    """A screening pool's check (a collision task with ``iterate=False``,
+    :func:`jaxik.solvers.collision_task.screening`): the lanes of ``want`` (P,), trials that
+    ended with the pose reached and are not judged yet, get their clearance
+    (:func:`jaxik.solvers.frames.clearance`) at most ``capacity`` at a time, lowest lane
+    first, so a round pays for the trials that ended rather than for every lane. A judged
+    lane below the margin ends failed with ``Status.IN_COLLISION``. Returns the lanes and the
+    mask of those judged; the rest of ``want`` waits for the next round's check (the trial's
+    outcome is the same whenever it is judged)."""
+    P = want.shape[0]
+    i32 = jnp.int32
+    rank = (jnp.cumsum(want.astype(i32)) - 1).astype(i32)
+    judged = want & (rank < capacity)
+    slot = jnp.zeros((capacity,), i32).at[jnp.where(judged, rank, capacity)].set(
+        jnp.arange(P, dtype=i32), mode="drop")
+    d = jax.vmap(lambda q: frames.clearance(chain, cfg, q))(lanes.q[slot])
+    margin = jnp.asarray(cfg.collision.margin).astype(d.dtype)
+    hit = judged & (d[jnp.clip(rank, 0, capacity - 1)] < margin)
+    return lanes._replace(ok=lanes.ok & ~hit,
+                          status=jnp.where(hit, Status.IN_COLLISION, lanes.status)), judged

@@ -21,6 +21,7 @@ distance itself (:func:`clearance` ``>= margin``), not on the rows.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +35,8 @@ from ..collision.rows import row_distances_jacobian_lane, row_distances_lane
 from ..collision.signed_distance import layout
 from ..collision.world import World
 
-__all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows"]
+__all__ = ["CollisionTask", "ACTIVATION", "WEIGHT", "rows", "clearance", "n_rows", "screening",
+           "constraining"]
 
 #: metres past the margin at which a pair's row starts to push (the hinge's activation)
 ACTIVATION = 0.01
@@ -46,19 +48,38 @@ WEIGHT = 1.0
 class CollisionTask:
     """The constraint of one solve: ``model`` (:class:`jaxik.collision.CollisionModel`),
     ``world`` (:class:`jaxik.collision.World` without a batch axis, or None), ``margin``
-    (metres, >= 0), the hinge's ``activation`` (metres) and ``weight``. Compared and hashed
-    by identity (it holds arrays)."""
+    (metres, >= 0), the hinge's ``activation`` (metres) and ``weight``. Two static flags
+    (the compiled structure): ``iterate`` (the rows are part of every iteration's residual;
+    False: a screening trial, :func:`screening`) and ``retell`` (a result that misses runs
+    one pose-only trial from its configuration to tell ``Status.IN_COLLISION`` apart,
+    :func:`jaxik.solvers.driver.lane_result`). Compared and hashed by identity (it holds
+    arrays)."""
 
     model: Any
     world: Any
     margin: Any
     activation: Any = ACTIVATION
     weight: Any = WEIGHT
+    iterate: bool = True
+    retell: bool = True
 
 
 jax.tree_util.register_dataclass(CollisionTask,
                                  data_fields=["model", "world", "margin", "activation",
-                                              "weight"], meta_fields=[])
+                                              "weight"], meta_fields=["iterate", "retell"])
+
+
+def screening(task: CollisionTask) -> CollisionTask:
+    """The task of a screening trial: pose-only iterations (no rows), the clearance judged
+    where the trial ends (the restart pool, :mod:`jaxik.multistart.pool`, and every result)."""
+    return dataclasses.replace(task, iterate=False, retell=False)
+
+
+def constraining(task: CollisionTask) -> CollisionTask:
+    """The task of a constrained trial whose target a screening stage already ran: the rows
+    in every iteration, and no pose-only retelling trial in its result (the screening
+    stage's trials already tell a pose reached only in collision)."""
+    return dataclasses.replace(task, retell=False)
 
 
 def n_rows(task: CollisionTask) -> int:

@@ -255,7 +255,7 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
     dtype = T_target.dtype
     P = Problem(chain, cfg, dtype)
     valid, Tt = _target(T_target)
-    if cfg.collision is not None:
+    if cfg.collision is not None and cfg.collision.retell:
         q, status, iterations = _pose_only(chain, cfg, P, Tt, valid, q, status, iterations)
     q = P.wrap_unlimited(q)
     T = frames.pose(chain, cfg, q)

@@ -117,14 +117,16 @@ def pose(chain, cfg, q):
 
 
 def _task(cfg):
-    """The config's collision constraint (:mod:`.collision_task`), or None."""
-    return getattr(cfg, "collision", None)
+    """The config's collision constraint whose rows are part of the iterations
+    (:mod:`.collision_task`), or None (none, or a screening trial's)."""
+    task = getattr(cfg, "collision", None)
+    return task if task is not None and task.iterate else None
 
 
 def clearance(chain, cfg, q):
     """The smallest signed distance of the config's collision constraint at ``q`` (``inf``
     without one): success needs it ``>= margin``."""
-    task = _task(cfg)
+    task = getattr(cfg, "collision", None)
     if task is None:
         return jnp.asarray(jnp.inf, q.dtype)
     return collision_task.clearance(chain, task, q)
