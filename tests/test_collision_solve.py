@@ -188,3 +188,57 @@ def test_bad_input_names_the_argument():
             jaxik.solve(chain, T, collision=model, margin=bad)
     with pytest.raises(ValueError, match="world: a world needs a robot model"):
         jaxik.solve(chain, T, world=world)
+
+
+def test_screening_then_constrained_trials_one_answer_per_target():
+    """The default pool's two stages (jaxik.multistart.pool_screen): the box's target runs
+    every trial (screening, then the constrained ones) and is told IN_COLLISION; a permuted
+    batch (other lane and chunk mates, the same compiled program) and the box's target alone
+    (the one-lane path) give each target the same answer."""
+    full, chain, model, world = setup()
+    T, _, res = solved()
+    assert res.n_trials[16] == 128 and res.trial[16] == -1
+    won = res.success
+    assert np.all(res.n_trials[won] == res.trial[won] + 1)
+    perm = np.random.default_rng(0).permutation(len(T))
+    inv = np.argsort(perm)
+    rp = jax.tree_util.tree_map(np.asarray, jaxik.solve(chain, T[perm], collision=model,
+                                                        world=world, margin=MARGIN))
+    one = jax.tree_util.tree_map(np.asarray, jaxik.solve(chain, T[16:17], collision=model,
+                                                         world=world, margin=MARGIN))
+    for f in ("success", "status", "trial", "n_trials", "iterations"):
+        np.testing.assert_array_equal(getattr(rp, f)[inv], getattr(res, f), err_msg=f)
+        np.testing.assert_array_equal(getattr(one, f), getattr(res, f)[16:17], err_msg=f)
+    np.testing.assert_allclose(rp.q[inv], res.q, atol=1e-9)
+    np.testing.assert_allclose(one.q, res.q[16:17], atol=1e-9)
+
+
+def test_a_screening_pool_judges_the_trials_that_ended_on_the_spheres():
+    """jaxik.multistart.pool_lanes.judge_ends: of the lanes that ended with the pose reached,
+    the first ``capacity`` are judged on the spheres (numpy-independent distances from
+    jaxik.collision.distance); a judged one below the margin fails with IN_COLLISION, the
+    others wait unchanged."""
+    import jax.numpy as jnp
+
+    from jaxik.multistart.pool_lanes import empty_lanes, judge_ends
+    from jaxik.solvers.collision_task import CollisionTask, screening
+    full, chain, model, world = setup()
+    q = chain.random_q(200, 7)
+    d = np.asarray(col.distance(chain, model, q, world))
+    pick = np.r_[np.flatnonzero(d < MARGIN)[:4], np.flatnonzero(d >= MARGIN)[:4]]
+    q = q[pick[[0, 4, 1, 5, 2, 6, 3, 7]]]          # in collision and free, alternating
+    d = np.asarray(col.distance(chain, model, q, world))
+    cfg = jaxik.solvers.make_config().replace(
+        collision=screening(CollisionTask(model, world, MARGIN)))
+    lanes = empty_lanes(chain, cfg, 8, q.dtype)._replace(
+        q=jnp.asarray(q), ok=jnp.ones(8, bool), status=jnp.zeros(8, jnp.int32))
+    want = np.array([1, 1, 0, 1, 1, 0, 1, 1], bool)
+    out, judged = judge_ends(chain, cfg, lanes, jnp.asarray(want), 4)
+    expect = np.zeros(8, bool)
+    expect[np.flatnonzero(want)[:4]] = True
+    np.testing.assert_array_equal(np.asarray(judged), expect)
+    hit = expect & (d < MARGIN)
+    assert hit.sum() >= 1 and (expect & ~hit).sum() >= 1
+    np.testing.assert_array_equal(np.asarray(out.ok), ~hit)
+    np.testing.assert_array_equal(np.asarray(out.status),
+                                  np.where(hit, jaxik.Status.IN_COLLISION, 0))

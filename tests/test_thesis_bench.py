@@ -1,7 +1,8 @@
 """The thesis experiments of benchmarks/thesis (run.py, make_results.py) on their quick sizes.
 
-One subprocess runs ``run.py --quick --test 1`` (PA10, JT and JPI, GPM*, AxInPr(ijk), MNI1000,
-100 mm / 10 deg, 64 targets: two compiled solvers, ~30 s on a 2-core CPU); the tests then check
+One subprocess runs ``run.py --quick --test 1,11,12`` (Test 1: PA10, JT and JPI, GPM*,
+AxInPr(ijk), MNI1000, 100 mm / 10 deg, 64 targets; Tests 11-12: the S-figure and the praying ->
+writing motion); the tests then check
 the CSV's columns and numbers, and that make_results.py joins it with a published table. The
 runner's re-check (``common.verify``) is tested directly on a result with a false claim.
 """
@@ -31,9 +32,9 @@ def quick_test1(tmp_path_factory):
     out = tmp_path_factory.mktemp("thesis_out")
     cache = tmp_path_factory.mktemp("jaxik_cache")
     env = dict(__import__("os").environ, JAXIK_CACHE=str(cache))
-    proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--test", "1",
-                           "--out", str(out), "--no-figures"], capture_output=True, text=True,
-                          env=env, timeout=300)
+    proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--test",
+                           "1,11,12", "--out", str(out), "--no-figures"], capture_output=True,
+                          text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc
 
@@ -131,27 +132,25 @@ def test_runner_recheck_counts_a_false_claim_as_failure():
     np.testing.assert_array_equal(common.verify(ch, T, res, cfg), real)
 
 
-def test_quick_runs_of_the_trajectory_and_orr_experiments(tmp_path):
-    """``run.py --quick --test 11,12`` (S-figure, praying -> writing) runs in CI: the S-figure
+def test_quick_runs_of_the_trajectory_and_orr_experiments(quick_test1, tmp_path):
+    """``run.py --quick --test 11,12`` (S-figure, praying -> writing; the same run as Test 1's)
+    runs in CI: the S-figure
     within the thesis criterion and 1e-6 m, the generated motion within its speed limit and
     reaching the goal; Test 13's Table 6.5 and free-base sections (its speed and ORR-against-
     GPM sections are timing tables of APIs the suite tests elsewhere) run in this process:
     Table 6.5's phi iterates within 0.05 deg."""
     import pandas as pd
 
-    proc = subprocess.run([sys.executable, str(BENCH / "run.py"), "--quick", "--test",
-                           "11,12", "--out", str(tmp_path), "--no-figures"],
-                          capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    out, _ = quick_test1
     for n in (11, 12):
-        assert (tmp_path / f"test{n}_report.md").stat().st_size > 0
-    t11 = pd.read_csv(tmp_path / "test11.csv")
+        assert (out / f"test{n}_report.md").stat().st_size > 0
+    t11 = pd.read_csv(out / "test11.csv")
     jpi = t11[t11["key"] == "JPI"].iloc[0]
     # the position error is each step's second-order remainder (test_control.test_s_figure
     # checks that identity); its peak, ~1e-6 m, moves with the last bits of rounding (9.0e-7 m
     # in this build, 1.2e-6 m in an unoptimised one), hence 2e-6 here
     assert jpi["thesis_ok_pct"] == 100.0 and jpi["pos_err_max_m"] <= 2e-6 and jpi["in_limits"]
-    t12 = pd.read_csv(tmp_path / "test12.csv")
+    t12 = pd.read_csv(out / "test12.csv")
     assert t12["reached"].all() and (t12["max_speed"] <= 1.0 + 1e-9).all()
     sys.path.insert(0, str(BENCH))
     import common

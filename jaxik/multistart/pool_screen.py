@@ -12,8 +12,9 @@ the same trial starts:
 2. ``k2 =`` :data:`CONSTRAINED_TRIALS` *constrained* trials (the rows in every iteration,
    :func:`~jaxik.solvers.collision_task.constraining`) for the targets no screening trial
    solved: the targets whose solutions near the starts collide. They are gathered into
-   chunks of a fixed size (:func:`chunk_size`) and solved chunk after chunk, so this stage
-   costs what its few targets need, not a pass over the batch. Trial 0 of a target whose
+   chunks of a fixed size (:func:`chunk_size`) and solved chunk after chunk on
+   :data:`CONSTRAINED_TRIALS` lanes, so this stage costs what its few targets need, not a
+   pass over the batch. Trial 0 of a target whose
    screening reached the pose only in collision starts from that configuration (the
    constrained iterations push it clear along the pose's solutions).
 
@@ -45,9 +46,9 @@ def screens(cfg) -> bool:
 
 
 def chunk_size(n: int) -> int:
-    """Targets per chunk of the constrained stage for a batch of ``n``: a sixteenth of the
-    batch, at least 8 (``n`` itself when smaller)."""
-    return max(1, min(int(n), max(8, -(-int(n) // 16))))
+    """Targets per chunk of the constrained stage for a batch of ``n``: a 64th of the batch,
+    at least 8 (``n`` itself when smaller)."""
+    return max(1, min(int(n), max(8, -(-int(n) // 64))))
 
 
 def screened_pool(run, lanes_for, chain, cfg, T, valid, seed, max_trials, q0, bank, lanes,
@@ -72,7 +73,8 @@ def screened_pool(run, lanes_for, chain, cfg, T, valid, seed, max_trials, q0, ba
                                                                 mode="drop")
     cfg2 = cfg.replace(collision=constraining(task))
     collided = r1.status == Status.IN_COLLISION
-    lanes2 = lanes_for(C)
+    # few lanes: a round costs every lane's iteration, and few targets are left
+    lanes2 = min(lanes_for(C), CONSTRAINED_TRIALS)
 
     def chunk(c):
         k = c * C + jnp.arange(C, dtype=i32)
