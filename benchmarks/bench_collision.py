@@ -25,7 +25,9 @@ over the plain rate); ``plain /s`` jaxik's plain ``solve_batch`` alone (best of 
 and ``plain coll %`` the share of its answers that collide on the meshes; ``retry ok %`` and
 ``retry /s`` solve-then-check-and-retry: the plain solve, every answer checked on the meshes,
 the rejected ones solved again with the next seed (up to ``--retries`` rounds), the mesh
-checks' time included. The sphere model's false-positive rate (configurations free on the
+checks' time included; with ``--peer`` the same with roboticstoolbox's ``ik_LM`` (its first
+answers' collision rate, retry ok %, retry solves/s; run it with the interpreter that has
+roboticstoolbox, see ``bench_peers.py``). The sphere model's false-positive rate (configurations free on the
 meshes that the spheres flag) is measured on ``--fp-samples`` random configurations.
 """
 
@@ -160,6 +162,37 @@ class MeshCheck:
         return out
 
 
+def peer_retry(peer, chain, T, mesh, retries):
+    """Solve-then-check-and-retry with roboticstoolbox's ``ETS.ik_LM`` (C++; one call per
+    target in this process, the settings of ``bench_peers.py``): every answer re-checked by
+    jaxik's FK at 1e-6 m / 1e-6 rad and in range, then on the meshes; the rejected targets
+    solved again (new random restarts) up to ``retries`` rounds. Returns (the share of its
+    verified first answers that collide on the meshes, %; retry ok %; retry solves/s, the
+    mesh checks' time included)."""
+    bench_peers, ets, joints = peer
+    kw = dict(ilimit=30, slimit=100, tol=bench_peers.DEFAULT_TOL, joint_limits=True,
+              method="chan", k=1.0)
+
+    def solve(TT):
+        qp, ok, _, _ = bench_peers.solve_each(ets.ik_LM, TT, **kw)
+        q = np.zeros((len(TT), chain.dof))
+        q[:, joints] = qp[:, :len(joints)]
+        good = benchkit.recheck(chain, q, TT, ok, **bench_peers.STRICT_CHECK)["verified"]
+        return q, good
+    t = time.perf_counter()
+    q, ok = solve(T)
+    bad = mesh.collides(q)
+    coll = float(np.mean(bad[ok])) if ok.any() else 0.0
+    ok &= ~bad
+    for _ in range(retries):
+        todo = np.flatnonzero(~ok)
+        if not len(todo):
+            break
+        qq, good = solve(T[todo])
+        ok[todo[good & ~mesh.collides(qq)]] = True
+    return 100 * coll, 100 * ok.mean(), len(T) / (time.perf_counter() - t)
+
+
 def run_scene(name, args):
     import jax
     import jaxik
@@ -192,6 +225,16 @@ def run_scene(name, args):
     cols = [("n", "d"), ("ok %", ".2f"), ("false", "d"), ("solves/s", ",.0f"),
             ("compile s", ".1f"), ("plain /s", ",.0f"), ("plain coll %", ".1f"),
             ("retry ok %", ".2f"), ("retry /s", ",.0f"), ("ratio", ".2f")]
+    peer = None
+    if args.peer:
+        import bench_peers
+        rtb = bench_peers.ensure_peer(install=False)
+        if rtb is None:
+            raise SystemExit("--peer needs roboticstoolbox-python (see benchmarks/bench_peers.py)")
+        ets, robot, joints = bench_peers.build_peer(rtb, chain)
+        bench_peers.check_peer_fk(chain, ets, robot, joints)
+        peer = (bench_peers, ets, joints)
+        cols += [("ik_LM coll %", ".1f"), ("ik_LM retry ok %", ".2f"), ("ik_LM retry /s", ",.0f")]
     rows = []
     for n in args.sizes:
         T = T_all[:n]
@@ -233,8 +276,11 @@ def run_scene(name, args):
             good2 = np.asarray(rr.success) & ~mesh.collides(qq)
             ok[todo[good2]] = True
         dr = dp + time.perf_counter() - t
-        rows.append((n, 100 * claim.mean(), false, n / dt, comp, n / dp, 100 * coll,
-                     100 * ok.mean(), n / dr, (n / dt) / (n / dp)))
+        row = (n, 100 * claim.mean(), false, n / dt, comp, n / dp, 100 * coll,
+               100 * ok.mean(), n / dr, (n / dt) / (n / dp))
+        if peer is not None:
+            row += peer_retry(peer, chain, T, mesh, args.retries)
+        rows.append(row)
         print(benchkit.format_table(cols, rows[-1:]).splitlines()[-1] if rows[1:] else
               benchkit.format_table(cols, rows), flush=True)
     return rows
@@ -250,6 +296,8 @@ def main(argv=None):
     ap.add_argument("--margin", type=float, default=0.0)
     ap.add_argument("--retries", type=int, default=4)
     ap.add_argument("--fp-samples", type=int, default=2000)
+    ap.add_argument("--peer", action="store_true",
+                    help="add solve-then-check-and-retry with roboticstoolbox's ik_LM")
     ap.add_argument("--repeat", type=int, default=3,
                     help="timed passes of each solve (the best is reported)")
     args = ap.parse_args(argv)

@@ -31,9 +31,26 @@ def rng():
     return np.random.default_rng(12345)
 
 
+#: a worker drops jax's compiled programs after a test module once it holds this much memory
+KEEP_PROGRAMS_BELOW = 4 * 2**30
+
+
+def _resident_bytes():
+    """This process's resident memory (Linux ``/proc``), or None where unknown."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
-    """Drop jax's compiled programs after each test module: a whole suite of distinct solver
+    """Keep jax's traced and compiled programs from one test module to the next (modules
+    share many: the default solve of the same robots and batch sizes) until the worker holds
+    :data:`KEEP_PROGRAMS_BELOW` of memory, then drop them: a whole suite of distinct solver
     configurations and shapes would otherwise keep thousands of executables mapped."""
     yield
-    jax.clear_caches()
+    rss = _resident_bytes()
+    if rss is None or rss > KEEP_PROGRAMS_BELOW:
+        jax.clear_caches()

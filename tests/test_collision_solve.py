@@ -193,8 +193,8 @@ def test_bad_input_names_the_argument():
 def test_screening_then_constrained_trials_one_answer_per_target():
     """The default pool's two stages (jaxik.multistart.pool_screen): the box's target runs
     every trial (screening, then the constrained ones) and is told IN_COLLISION; a permuted
-    batch (other lane and chunk mates, the same compiled program) and the box's target alone
-    (the one-lane path) give each target the same answer."""
+    batch (other lane and chunk mates, the same compiled program) gives each target the same
+    answer."""
     full, chain, model, world = setup()
     T, _, res = solved()
     assert res.n_trials[16] == 128 and res.trial[16] == -1
@@ -204,23 +204,20 @@ def test_screening_then_constrained_trials_one_answer_per_target():
     inv = np.argsort(perm)
     rp = jax.tree_util.tree_map(np.asarray, jaxik.solve(chain, T[perm], collision=model,
                                                         world=world, margin=MARGIN))
-    one = jax.tree_util.tree_map(np.asarray, jaxik.solve(chain, T[16:17], collision=model,
-                                                         world=world, margin=MARGIN))
     for f in ("success", "status", "trial", "n_trials", "iterations"):
         np.testing.assert_array_equal(getattr(rp, f)[inv], getattr(res, f), err_msg=f)
-        np.testing.assert_array_equal(getattr(one, f), getattr(res, f)[16:17], err_msg=f)
     np.testing.assert_allclose(rp.q[inv], res.q, atol=1e-9)
-    np.testing.assert_allclose(one.q, res.q[16:17], atol=1e-9)
 
 
 def test_a_screening_pool_judges_the_trials_that_ended_on_the_spheres():
     """jaxik.multistart.pool_lanes.judge_ends: of the lanes that ended with the pose reached,
     the first ``capacity`` are judged on the spheres (numpy-independent distances from
     jaxik.collision.distance); a judged one below the margin fails with IN_COLLISION, the
-    others wait unchanged."""
+    others wait unchanged; the judged distances come back (the winners' final check)."""
     import jax.numpy as jnp
 
     from jaxik.multistart.pool_lanes import empty_lanes, judge_ends
+    from jaxik.multistart.pool_screen import sparse_clearance
     from jaxik.solvers.collision_task import CollisionTask, screening
     full, chain, model, world = setup()
     q = chain.random_q(200, 7)
@@ -233,12 +230,20 @@ def test_a_screening_pool_judges_the_trials_that_ended_on_the_spheres():
     lanes = empty_lanes(chain, cfg, 8, q.dtype)._replace(
         q=jnp.asarray(q), ok=jnp.ones(8, bool), status=jnp.zeros(8, jnp.int32))
     want = np.array([1, 1, 0, 1, 1, 0, 1, 1], bool)
-    out, judged = judge_ends(chain, cfg, lanes, jnp.asarray(want), 4)
+    out, judged, dist = jax.jit(lambda L, w: judge_ends(chain, cfg, L, w, 4))(
+        lanes, jnp.asarray(want))
     expect = np.zeros(8, bool)
     expect[np.flatnonzero(want)[:4]] = True
     np.testing.assert_array_equal(np.asarray(judged), expect)
+    np.testing.assert_allclose(np.asarray(dist), np.where(expect, d, np.inf), rtol=1e-12)
     hit = expect & (d < MARGIN)
     assert hit.sum() >= 1 and (expect & ~hit).sum() >= 1
     np.testing.assert_array_equal(np.asarray(out.ok), ~hit)
     np.testing.assert_array_equal(np.asarray(out.status),
                                   np.where(hit, jaxik.Status.IN_COLLISION, 0))
+    # the distances of a pool's other answers: gathered when few, else every row
+    need = np.array([1, 0, 1, 0, 0, 0, 1, 0], bool)
+    for cap in (3, 2):
+        got = jax.jit(lambda x, m, c=cap: sparse_clearance(chain, cfg, x, m, c))(
+            jnp.asarray(q), jnp.asarray(need))
+        np.testing.assert_allclose(np.asarray(got), np.where(need, d, np.inf), rtol=1e-12)

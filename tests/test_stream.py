@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -128,29 +127,26 @@ def test_stream_equals_solve_batch_and_cli_resume_of_a_finished_file(data, capsy
     assert os.stat(d / "cli.parquet").st_mtime_ns == before
 
 
-def test_sigint_then_resume(data, capsys):
+def test_sigint_then_resume(data, capsys, monkeypatch):
     """A real SIGINT in the middle of a command-line run: exit 130, finished chunks kept,
-    --resume completes the identical file."""
+    --resume completes the identical file. The signal is sent right after the first chunk's
+    file is written (a watcher thread raced the run, which with warm programs can finish all
+    chunks before the signal is handled)."""
+    import jaxik.stream.run as stream_run
     d = data["dir"]
     out = str(d / "int.parquet")
-    stop = threading.Event()
+    write = stream_run._write_part
 
-    def interrupt_after_first_part():
-        while not stop.is_set():
-            if len(part_paths(out)) >= 1:
-                os.kill(os.getpid(), signal.SIGINT)
-                return
-            time.sleep(0.001)
+    def write_then_interrupt(path, df):
+        write(path, df)
+        if len(part_paths(out)) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
 
-    th = threading.Thread(target=interrupt_after_first_part, daemon=True)
+    monkeypatch.setattr(stream_run, "_write_part", write_then_interrupt)
     args = ["solve", "--robot", "puma", "--targets", str(d / "t.npz"), "--out", out, "--chunk",
             str(CHUNK)]
-    th.start()
-    try:
-        rc = main(args + ["--quiet"])
-    finally:
-        stop.set()
-        th.join()
+    rc = main(args + ["--quiet"])
+    monkeypatch.setattr(stream_run, "_write_part", write)
     assert rc == 130
     assert "run the same command with --resume" in capsys.readouterr().err
     kept = part_paths(out)

@@ -55,7 +55,7 @@ from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
 from .pool_bank import BANK_SIZE, bank_starts, collision_free_bank, make_bank, start_range
 from .pool_lanes import ROUND_ITERS, empty_lanes, judge_ends, run_round
-from .pool_screen import screened_pool, screens
+from .pool_screen import chunk_size, screened_pool, screens, sparse_clearance
 
 __all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS", "TARGETS_PER_LANE"]
 
@@ -192,9 +192,10 @@ def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, st
         out_q=jnp.concatenate([first, jnp.zeros((1, n), dtype)]),
         out_m=jnp.full((N + 1,), jnp.inf, dtype), out_bt=jnp.full((N + 1,), big, i32),
         out_st=jnp.full((N + 1,), Status.MAX_ITERATIONS, i32),
-        trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32),
-        judged=jnp.zeros((P,), bool))
+        trial_it=jnp.zeros((N + 1, K), i32), steps=jnp.zeros((), i32), work=jnp.zeros((), i32))
     screen = screens(cfg)
+    if screen:   # which lanes' trials are judged, and the winners' judged distances
+        s0.update(judged=jnp.zeros((P,), bool), out_d=jnp.full((N + 1,), jnp.inf, dtype))
 
     def more_work(s):
         return (s["head"] < s["items"]) | ((s["base"] + s["copies"] < K) &
@@ -212,12 +213,13 @@ def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, st
         work = s["work"] + jnp.sum(jnp.where(tid >= 0, spent, 0), dtype=i32)
         g = jnp.where(tid >= 0, tid, N)
         active = (tid >= 0) & (trial < s["win"][g])
-        judged, pending = s["judged"], jnp.zeros((P,), bool)
+        extra = {}
+        fin = active & L.done
         if screen:  # trials that reached the pose: judged on their clearance
-            want = active & L.done & L.ok & ~judged
-            L, now = judge_ends(chain, cfg, L, want, max(1, P // 4))
-            judged, pending = judged | now, want & ~now
-        fin = active & L.done & ~pending
+            want = fin & L.ok & ~s["judged"]
+            L, now, dist = judge_ends(chain, cfg, L, want, max(1, P // 4))
+            fin = fin & ~(want & ~now)      # the rest are judged in a later round
+            extra["judged"] = s["judged"] | now
         success = fin & L.ok
         ended = fin & ~L.ok
         # every trial that finished records its iteration count under its own number
@@ -227,6 +229,8 @@ def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, st
         win = s["win"].at[jnp.where(success, g, N)].min(jnp.where(success, trial, big))
         winner = success & (win[g] == trial)
         out_q = s["out_q"].at[jnp.where(winner, g, N)].set(L.q)
+        if screen:
+            extra["out_d"] = s["out_d"].at[jnp.where(winner, g, N)].set(dist)
         won = win < big
         closed = s["closed"] | won
         closed = closed.at[N].set(True)
@@ -281,7 +285,7 @@ def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, st
                     order=order, R=R, items=items, head=head, base=base, copies=copies,
                     closed=closed, win=win, out_q=out_q, out_m=out_m, out_bt=out_bt,
                     out_st=out_st, trial_it=trial_it, steps=s["steps"] + 1, work=work,
-                    judged=judged & ~take)
+                    **{k: (v & ~take if k == "judged" else v) for k, v in extra.items()})
 
     s = jax.lax.while_loop(cond, body, s0)
     win = s["win"][:N]
@@ -293,19 +297,28 @@ def _pool(chain, cfg, T, valid, seed, max_trials, q0, bank, lanes, bank_size, st
     iters = jnp.sum(jnp.where(ks[None, :] < counted[:, None], s["trial_it"][:N], 0), axis=1,
                     dtype=i32)
     status = jnp.where(won, Status.SUCCESS, s["out_st"][:N])
+    dmin = None
+    if screen:   # the winners' distances as judged; the others' computed here
+        dmin = jnp.where(won, s["out_d"][:N], sparse_clearance(
+            chain, cfg, s["out_q"][:N], valid & ~won, chunk_size(N)))
     res = _results(chain, cfg, T_out, s["out_q"][:N], status, iters, jnp.where(won, win, -1),
-                   jnp.where(valid, counted, 0))
+                   jnp.where(valid, counted, 0), dmin)
     if stats:
         return res, dict(steps=s["steps"], lane_iters=s["work"])
     return res
 
 
-def _results(chain, cfg, T, q, status, iters, trial, n_trials) -> IKResult:
+def _results(chain, cfg, T, q, status, iters, trial, n_trials, dmin=None) -> IKResult:
     """The driver's result of every target (:func:`jaxik.solvers.driver.lane_result`: true
     pose errors and the one success criterion at the returned configurations), with the
-    winning trial and the number of trials counted."""
-    r = jax.vmap(lambda t, x, st, it: lane_result(chain, cfg, t, x, st, it))(T, q, status,
-                                                                            iters)
+    winning trial and the number of trials counted (``dmin``: the collision constraint's
+    distances at ``q`` where already known)."""
+    if dmin is None:
+        r = jax.vmap(lambda t, x, st, it: lane_result(chain, cfg, t, x, st, it))(
+            T, q, status, iters)
+    else:
+        r = jax.vmap(lambda t, x, st, it, d: lane_result(chain, cfg, t, x, st, it, d))(
+            T, q, status, iters, dmin)
     i32 = jnp.int32
     return r._replace(trial=jnp.where(r.success, trial, -1).astype(i32),
                       n_trials=n_trials.astype(i32))

@@ -53,9 +53,9 @@ def judge_ends(chain, cfg, lanes: LaneState, want, capacity: int):
     ended with the pose reached and are not judged yet, get their clearance
     (:func:`jaxik.solvers.frames.clearance`) at most ``capacity`` at a time, lowest lane
     first, so a round pays for the trials that ended rather than for every lane. A judged
-    lane below the margin ends failed with ``Status.IN_COLLISION``. Returns the lanes and the
-    mask of those judged; the rest of ``want`` waits for the next round's check (the trial's
-    outcome is the same whenever it is judged)."""
+    lane below the margin ends failed with ``Status.IN_COLLISION``. Returns the lanes, the
+    mask of those judged and their distances (``inf`` elsewhere); the rest of ``want`` waits
+    for the next round's check (the trial's outcome is the same whenever it is judged)."""
     P = want.shape[0]
     i32 = jnp.int32
     rank = (jnp.cumsum(want.astype(i32)) - 1).astype(i32)
@@ -64,6 +64,7 @@ def judge_ends(chain, cfg, lanes: LaneState, want, capacity: int):
         jnp.arange(P, dtype=i32), mode="drop")
     d = jax.vmap(lambda q: frames.clearance(chain, cfg, q))(lanes.q[slot])
     margin = jnp.asarray(cfg.collision.margin).astype(d.dtype)
-    hit = judged & (d[jnp.clip(rank, 0, capacity - 1)] < margin)
+    dist = jnp.where(judged, d[jnp.clip(rank, 0, capacity - 1)], jnp.inf)
+    hit = judged & (dist < margin)
     return lanes._replace(ok=lanes.ok & ~hit,
-                          status=jnp.where(hit, Status.IN_COLLISION, lanes.status)), judged
+                          status=jnp.where(hit, Status.IN_COLLISION, lanes.status)), judged, dist

@@ -29,11 +29,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..solvers import frames
 from ..solvers.collision_task import constraining, screening
 from ..solvers.result import Status
 from .pick import merge_stage, select_rows
 
-__all__ = ["CONSTRAINED_TRIALS", "screens", "screened_pool", "chunk_size"]
+__all__ = ["CONSTRAINED_TRIALS", "screens", "screened_pool", "chunk_size", "sparse_clearance"]
 
 #: constrained trials per target after its screening trials (at most half of them)
 CONSTRAINED_TRIALS = 8
@@ -49,6 +50,24 @@ def chunk_size(n: int) -> int:
     """Targets per chunk of the constrained stage for a batch of ``n``: a 64th of the batch,
     at least 8 (``n`` itself when smaller)."""
     return max(1, min(int(n), max(8, -(-int(n) // 64))))
+
+
+def sparse_clearance(chain, cfg, q, need, capacity: int):
+    """The collision constraint's smallest distance at the rows of ``q`` (N, dof) that
+    ``need`` (N,) marks (``inf`` elsewhere): gathered into ``capacity`` rows when that many
+    or fewer are needed, else evaluated on every row (the same values either way)."""
+    N = q.shape[0]
+    i32 = jnp.int32
+    one = jax.vmap(lambda x: frames.clearance(chain, cfg, x))
+    rank = (jnp.cumsum(need.astype(i32)) - 1).astype(i32)
+
+    def few():
+        slot = jnp.zeros((capacity,), i32).at[jnp.where(need, rank, capacity)].set(
+            jnp.arange(N, dtype=i32), mode="drop")
+        return one(q[slot])[jnp.clip(rank, 0, capacity - 1)]
+
+    d = jax.lax.cond(jnp.sum(need, dtype=i32) <= capacity, few, lambda: one(q))
+    return jnp.where(need, d, jnp.inf)
 
 
 def screened_pool(run, lanes_for, chain, cfg, T, valid, seed, max_trials, q0, bank, lanes,

@@ -243,7 +243,8 @@ def finalize_lane(chain: Chain, cfg: SolverConfig, T_target, s: LaneState) -> IK
     return lane_result(chain, cfg, T_target, jnp.where(s.ok, s.q, s.best_q), s.status, s.it)
 
 
-def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations) -> IKResult:
+def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations,
+                dmin=None) -> IKResult:
     """The result at configuration ``q`` of one target, judged anew from forward kinematics:
     true pose errors and the success criterion (:mod:`jaxik.metrics.success`); ``status`` is
     the iterations' own (a failure keeps it; a success claimed by the iterations that the
@@ -251,7 +252,10 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
     range ``OUT_OF_RANGE``). Unlimited revolute joints are returned in (-pi, pi]. An invalid
     target (non-finite: the entry points turn non-rigid targets into NaN ones under jit) gives
     ``status = INVALID_TARGET``, ``success = False`` and zero error fields. Every runner
-    (the driver's lanes, the multi-start runners, the restart pool) reports through it."""
+    (the driver's lanes, the multi-start runners, the restart pool) reports through it.
+    ``dmin``: the collision constraint's smallest distance at ``q`` where the caller judged
+    it already (a screening pool's winners, :func:`jaxik.multistart.pool_lanes.judge_ends`),
+    otherwise computed here."""
     dtype = T_target.dtype
     P = Problem(chain, cfg, dtype)
     valid, Tt = _target(T_target)
@@ -264,7 +268,7 @@ def lane_result(chain: Chain, cfg: SolverConfig, T_target, q, status, iterations
     reached = frames.reached(cfg, P.parts, T, Tt, dtype) & valid
     inr = P.in_range(q)
     posed = reached & (inr | (not P.require))
-    free = P.clear(frames.clearance(chain, cfg, q))
+    free = P.clear(frames.clearance(chain, cfg, q) if dmin is None else dmin)
     success = posed & free
     status = jnp.where(success, Status.SUCCESS,
                        jnp.where(status == Status.SUCCESS, Status.MAX_ITERATIONS, status))
