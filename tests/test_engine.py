@@ -68,7 +68,7 @@ def test_plan_parse_and_render():
                                    "race:DLS(ADF)-VJM(TM)-ReOrVe(IDTY)|JPI-VJM(TM)-ReOrVe(IDTY)"])
 def test_traced_equals_host(puma, seeds):
     """solve (traced runner, fixed shapes) and solve_batch (host runner: only active lanes,
-    compaction, chunks) give the same answer: identical success, status, iterations, trial,
+    compaction, chunks for the race) give the same answer: identical success, status, iterations, trial,
     stage and trial counts; q and the errors equal up to the last-bit rounding of separately
     compiled programs, which the iterations can carry to the solve tolerance (1e-6 here).
     Within a runner a target's answer does not depend on its batch in the same way: the
@@ -78,7 +78,11 @@ def test_traced_equals_host(puma, seeds):
     bank = index if "kdtree" in seeds else None
     cfg = CFG + "-STRICT"
     a = jaxik.solve(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3)
-    b = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3, chunk_size=16)
+    # chunks of 16 for the race; the stepwise cascade in one chunk (each chunk's working sets
+    # are new host programs: 107 s against 84 s alone; test_determinism splits batches)
+    chunk = 24 if "stepwise" in seeds else 16
+    b = jaxik.solve_batch(chain, T, config=cfg, seeds=seeds, bank=bank, seed=3,
+                          chunk_size=chunk)
     _assert_same(a, b, atol=1e-6)
     others = np.asarray(jaxik.fk(chain, chain.random_q((24,), seed=22)))
     mixed = np.concatenate([others[:5], T[5:8], others[8:]])[::-1].copy()

@@ -145,8 +145,16 @@ def test_sigint_then_resume(data, capsys, monkeypatch):
     monkeypatch.setattr(stream_run, "_write_part", write_then_interrupt)
     args = ["solve", "--robot", "puma", "--targets", str(d / "t.npz"), "--out", out, "--chunk",
             str(CHUNK)]
-    rc = main(args + ["--quiet"])
-    monkeypatch.setattr(stream_run, "_write_part", write)
+    # Python's own SIGINT handler, the signal not blocked, as in a terminal (code run before
+    # in this worker process may have left another handler or mask in place)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    try:
+        rc = main(args + ["--quiet"])
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.signal(signal.SIGINT, old)
+        monkeypatch.setattr(stream_run, "_write_part", write)
     assert rc == 130
     assert "run the same command with --resume" in capsys.readouterr().err
     kept = part_paths(out)

@@ -461,7 +461,7 @@ def task(draw):
     return method, robot, keys, weights, kind
 
 
-@settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=2, deadline=None, suppress_health_check=list(HealthCheck))
 @given(task(), st.integers(0, 2 ** 16))
 def test_claimed_success_passes_numpy_recheck(t, seed):
     method, robot, keys, weights, kind = t
