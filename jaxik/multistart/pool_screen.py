@@ -4,19 +4,25 @@
 :mod:`jaxik.solvers.collision_task`) runs ``max_trials`` trials per target in two pools over
 the same trial starts:
 
-1. ``max_trials - k2`` *screening* trials (:func:`~jaxik.solvers.collision_task.screening`):
+1. ``max_trials - k2`` *screening* trials (:func:`~jaxik.solvers.collision_task.screening`;
+   ``k2 = min(`` :data:`CONSTRAINED_TRIALS` ``, max_trials // 2)``, so ``restart:128`` runs
+   120 and 8):
    pose-only iterations, as cheap as a plain solve's; a trial that reaches the pose is judged
    on its clearance where it ends (:func:`jaxik.multistart.pool_lanes.judge_ends`) and fails
    with ``Status.IN_COLLISION`` below the margin, so the next trial starts elsewhere. Most
    targets have collision-free solutions among their first starts'.
-2. ``k2 =`` :data:`CONSTRAINED_TRIALS` *constrained* trials (the rows in every iteration,
+2. ``k2`` *constrained* trials (the rows in every iteration,
    :func:`~jaxik.solvers.collision_task.constraining`) for the targets no screening trial
    solved: the targets whose solutions near the starts collide. They are gathered into
    chunks of a fixed size (:func:`chunk_size`) and solved chunk after chunk on
    :data:`CONSTRAINED_TRIALS` lanes, so this stage costs what its few targets need, not a
-   pass over the batch. Trial 0 of a target whose
-   screening reached the pose only in collision starts from that configuration (the
-   constrained iterations push it clear along the pose's solutions).
+   pass over the batch. Trial 0 of a target whose screening reached the pose only in
+   collision starts from that configuration (the constrained iterations push it clear along
+   the pose's solutions).
+
+Measured (``benchmarks/bench_collision.py``, 2-core CPU, 10,000 targets): 0.37-0.41 of the
+plain solve's rate on the Panda and UR5 scenes, where one constrained pool for every target
+ran at 0.04-0.09.
 
 A target's answer is a function of the target: its trials, their starts and iterations are
 the target's own, and a pool's result does not depend on the other targets it runs with
