@@ -30,7 +30,6 @@ import re
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -150,24 +149,53 @@ def test_links_resolve(name):
 
 # --------------------------------------------------------------------- running the pages
 RUNNER = r'''
-import json, os, subprocess, sys, time
-spec = json.load(open(sys.argv[1], encoding="utf-8"))
-ns = {"__name__": "__main__"}
-shell_env = dict(os.environ)
+import io, json, os, signal, subprocess, sys, time, traceback
+pages = json.load(open(sys.argv[1], encoding="utf-8"))
 prelude = 'jaxik() { "%s" -m jaxik.cli "$@"; }\n' % sys.executable
-for b in spec["blocks"]:
-    t0 = time.perf_counter()
-    print(f"=== {spec['page']}:{b['line'] - 1} ({b['lang']})", flush=True)
-    if b["lang"] == "python":
-        exec(compile("\n" * (b["line"] - 1) + b["text"], spec["page"], "exec"), ns)
-    else:
-        r = subprocess.run(["bash", "-euo", "pipefail", "-c", prelude + b["text"]],
-                           env=shell_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True)
-        print(r.stdout, flush=True)
-        if r.returncode:
-            sys.exit(f"{spec['page']}:{b['line'] - 1}: bash block exited with {r.returncode}")
-    print(f"=== {time.perf_counter() - t0:.1f} s", flush=True)
+real_stdout = sys.stdout
+
+
+def on_alarm(signum, frame):
+    raise TimeoutError(f"the page ran past {pages[0]['timeout']} s")
+
+
+signal.signal(signal.SIGALRM, on_alarm)
+for spec in pages:
+    os.chdir(spec["workdir"])
+    if "jax" in sys.modules:   # a page starts as a reader's would: float32 unless it says so
+        sys.modules["jax"].config.update("jax_enable_x64", False)
+    ns = {"__name__": "__main__"}
+    out = io.StringIO()
+    sys.stdout = sys.stderr = out
+    rc, t_page = 0, time.perf_counter()
+    signal.alarm(spec["timeout"])
+    try:
+        for b in spec["blocks"]:
+            t0 = time.perf_counter()
+            print(f"=== {spec['page']}:{b['line'] - 1} ({b['lang']})", flush=True)
+            if b["lang"] == "python":
+                exec(compile("\n" * (b["line"] - 1) + b["text"], spec["page"], "exec"), ns)
+            else:
+                r = subprocess.run(["bash", "-euo", "pipefail", "-c", prelude + b["text"]],
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                print(r.stdout, flush=True)
+                if r.returncode:
+                    raise SystemExit(f"{spec['page']}:{b['line'] - 1}: bash block exited "
+                                     f"with {r.returncode}")
+            print(f"=== {time.perf_counter() - t0:.1f} s", flush=True)
+    except BaseException:
+        rc = 1
+        traceback.print_exc(file=out)
+    finally:
+        signal.alarm(0)
+        sys.stdout, sys.stderr = real_stdout, sys.__stderr__
+    result = dict(rc=rc, out=out.getvalue(), seconds=time.perf_counter() - t_page,
+                  blocks=len(spec["blocks"]))
+    tmp = os.path.join(spec["workdir"], "result.json.tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(result, f)
+    os.replace(tmp, os.path.join(spec["workdir"], "result.json"))
+    print(f"{spec['page']}: rc {rc} in {result['seconds']:.1f} s", file=real_stdout, flush=True)
 '''
 
 
@@ -179,43 +207,72 @@ def _jobs() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
-def _run_page(name: str, workdir: pathlib.Path) -> dict:
-    bs = [b for b in blocks(ROOT / name) if runnable(b)]
-    workdir.mkdir(parents=True, exist_ok=True)
-    spec = workdir / "blocks.json"
-    spec.write_text(json.dumps(dict(page=str(ROOT / name), blocks=bs)), encoding="utf-8")
-    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    t0 = time.perf_counter()
-    try:
-        r = subprocess.run([sys.executable, "-c", RUNNER, str(spec)], cwd=workdir, env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           timeout=PAGE_TIMEOUT)
-        rc, out = r.returncode, r.stdout
-    except subprocess.TimeoutExpired as exc:
-        rc, out = -1, f"timed out after {PAGE_TIMEOUT} s\n{exc.stdout or ''}"
-    return dict(rc=rc, out=out, seconds=time.perf_counter() - t0, blocks=len(bs))
+class PageRuns:
+    """The selected pages run in :func:`_jobs` Python processes, each running its share of the
+    pages one after another (one import of jax, and the compiled programs that pages share kept
+    in memory). Every page has its own namespace, working directory, float32 start and
+    :data:`PAGE_TIMEOUT`; its result is a file in its working directory."""
+
+    def __init__(self, order: list[str], base: pathlib.Path):
+        self.dirs = {n: base / n.replace("/", "_").replace(".md", "") for n in order}
+        env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+        self.procs, self.proc_of = [], {}
+        jobs = _jobs()
+        for j in range(jobs):
+            share = order[j::jobs]
+            if not share:
+                continue
+            specs = []
+            for n in share:
+                self.dirs[n].mkdir(parents=True, exist_ok=True)
+                specs.append(dict(page=str(ROOT / n), workdir=str(self.dirs[n]),
+                                  timeout=PAGE_TIMEOUT,
+                                  blocks=[b for b in blocks(ROOT / n) if runnable(b)]))
+            spec = base / f"pages-{j}.json"
+            spec.write_text(json.dumps(specs), encoding="utf-8")
+            log = open(base / f"pages-{j}.log", "w+", encoding="utf-8")
+            proc = subprocess.Popen([sys.executable, "-c", RUNNER, str(spec)], cwd=base,
+                                    env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+            self.procs.append((proc, log))
+            for n in share:
+                self.proc_of[n] = len(self.procs) - 1
+
+    def result(self, name: str) -> dict:
+        path = self.dirs[name] / "result.json"
+        proc, log = self.procs[self.proc_of[name]]
+        while not path.exists():
+            if proc.poll() is not None and not path.exists():
+                log.seek(0)
+                return dict(rc=-1, seconds=0.0, blocks=-1,
+                            out=f"the pages' process exited with {proc.returncode} before "
+                                f"{name} ended:\n{log.read()[-6000:]}")
+            time.sleep(0.2)
+        return json.loads(path.read_text(encoding="utf-8"))
+
+    def close(self):
+        for proc, log in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            log.close()
 
 
 @pytest.fixture(scope="module")
 def page_runs(request, tmp_path_factory):
-    """The selected pages, all submitted at once to a pool of :func:`_jobs` workers (in page
-    order, README first); each test waits for its own page."""
+    """The selected pages (README first, the command-line page last), started at once."""
     selected = {it.callspec.params["name"] for it in request.session.items
                 if it.originalname == "test_page_runs" and hasattr(it, "callspec")}
-    base = tmp_path_factory.mktemp("docs")
-    pool = ThreadPoolExecutor(max_workers=_jobs())
     rank = {n: i for i, n in enumerate(FIRST)}
     rank.update({n: len(NAMES) + i for i, n in enumerate(LAST)})
     order = sorted((n for n in NAMES if n in selected), key=lambda n: rank.get(n, len(FIRST)))
-    futures = {n: pool.submit(_run_page, n, base / n.replace("/", "_").replace(".md", ""))
-               for n in order}
-    yield futures
-    pool.shutdown(wait=True, cancel_futures=True)
+    runs = PageRuns(order, tmp_path_factory.mktemp("docs"))
+    yield runs
+    runs.close()
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_page_runs(name, page_runs):
-    r = page_runs[name].result()
+    r = page_runs.result(name)
     if r["blocks"] == 0:   # a page of prose and tables (docs/performance.md)
         return
     assert r["rc"] == 0, f"{name} failed after {r['seconds']:.0f} s:\n{r['out'][-6000:]}"
