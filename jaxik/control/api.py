@@ -22,6 +22,7 @@ import numpy as np
 from ..chain import Chain
 from ..kinematics import ee_pose_lane
 from ..metrics.success import constraint_mask
+from ..solvers.collision_task import clearance, task_override
 from ..solvers.inputs import sanitize_targets
 from ..solvers.residual import pose_errors, resolve_metric
 from . import law, spline
@@ -107,12 +108,27 @@ def _errors(chain, qs, Ys, ee):
     return pose_errors(T, sg(Ys))
 
 
-def _status(success_path, in_limits, locked, reached=None):
+def _status(success_path, in_limits, locked, reached=None, clear=True):
     code = jnp.where(jnp.any(locked), TrajectoryStatus.LOCKED, TrajectoryStatus.OK)
-    if reached is not None:
+    if reached is not None:    # generate: success_path is whether the goal was reached
         code = jnp.where(reached, code, TrajectoryStatus.NOT_REACHED)
-    code = jnp.where(success_path, code, TrajectoryStatus.OUT_OF_TOLERANCE)
+    else:
+        code = jnp.where(success_path, code, TrajectoryStatus.OUT_OF_TOLERANCE)
+    code = jnp.where(clear, code, TrajectoryStatus.IN_COLLISION)
     return jnp.where(in_limits, code, TrajectoryStatus.OUT_OF_LIMITS).astype(jnp.int32)
+
+
+def _clearance(chain, task, qs):
+    """``(d (S,), clear)``: the smallest distance at every sample and whether all are at
+    least the margin clear (``inf`` and True without a collision model)."""
+    if task is None:
+        return jnp.full(qs.shape[:1], jnp.inf, qs.dtype), jnp.asarray(True)
+    d = jax.vmap(lambda x: clearance(chain, task, x))(jax.lax.stop_gradient(qs))
+    return d, jnp.all(d >= jnp.asarray(task.margin, qs.dtype))
+
+
+def _task(chain, collision, world, margin):
+    return task_override(chain, collision, world, margin).get("collision")
 
 
 def _commanded_rates(qs, dt, vmax):
@@ -130,10 +146,10 @@ def _commanded_rates(qs, dt, vmax):
 
 
 @partial(jax.jit, static_argnames=("mode", "order", "parts", "ee"))
-def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts, ee):
+def _track_core(chain, cfg, P, q0, dt, vmax, amax, task, mode, order, parts, ee):
     def one(Pi, qi):
         Pi, _ = sanitize_targets(Pi)
-        lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype, ee)
+        lane = law.setup(chain, cfg, dt, vmax, amax, qi.dtype, ee, task)
         if mode == "absolute":
             Y = Pi
         else:
@@ -148,12 +164,14 @@ def _track_core(chain, cfg, P, q0, dt, vmax, amax, mode, order, parts, ee):
         t = jnp.arange(S, dtype=qi.dtype) * dt
         ok_path = jnp.all(_within(parts, cfg, pe, re))
         in_lim = jnp.all(_in_limits(chain, qs))
+        d, clear = _clearance(chain, task, qs)
         return Trajectory(
             t=t, q=qs, qdot=vel, qddot=chg, pos_err=pe, rot_err=re, locked=locked,
-            success=ok_path & in_lim, status=_status(ok_path, in_lim, locked),
+            success=ok_path & in_lim & clear,
+            status=_status(ok_path, in_lim, locked, clear=clear),
             steps=jnp.asarray(S - 1, jnp.int32), duration=t[-1],
             max_speed=jnp.max(jnp.abs(vel), 0), max_acceleration=jnp.max(jnp.abs(chg), 0),
-            joint_names=tuple(chain.active_joint_names), interpolation="linear")
+            clearance=d, joint_names=tuple(chain.active_joint_names), interpolation="linear")
 
     return jax.vmap(one)(P, q0)
 
@@ -163,7 +181,8 @@ def _unflatten(tr, lead):
 
 
 def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=None,
-          relative=False, order: int = 1, ee=0) -> Trajectory:
+          relative=False, order: int = 1, ee=0, collision=None, world=None,
+          margin=0.0) -> Trajectory:
     """Trajectory projection: follow the end-effector path ``poses`` from the joints ``q0``.
 
     * ``poses``: ``(S, 4, 4)`` or ``(..., S, 4, 4)`` targets sampled every ``dt`` seconds (a
@@ -184,6 +203,12 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
       into the feasibility interval (same factor for all joints) and the joint limits.
     * ``config``: :class:`ControlConfig` (metric, JPI/DLS/DLS(ADF), VJM(TM), GPM objective,
       gains, tolerances); default JPI, ``DiCaCo+AxInPr(ijk)``, ``k = 1/dt``, 10 mm / 1 deg.
+    * ``collision`` (a :class:`jaxik.collision.CollisionModel` of this chain), ``world`` (one
+      :class:`jaxik.collision.World` for every path, or None) and ``margin`` (metres >= 0):
+      the spheres' hinge rows of the solvers join the pose error in the law, a step that ends
+      closer than the margin (and closer than it started) is rejected, and a path succeeds
+      only with every sample the margin clear (``Trajectory.clearance``,
+      ``TrajectoryStatus.IN_COLLISION``).
 
     A step that would increase the pose residual (the target left the workspace, a
     singularity) is rejected: the arm holds still (``Trajectory.locked``) and resumes when the
@@ -205,6 +230,7 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
     mode = relative_mode(relative)
     q0 = check_start(chain, q0, "q0")
     ee = ee_index(chain, ee)
+    task = _task(chain, collision, world, margin)
     P = check_poses(poses, "poses", min_samples=2)
     positive(dt, "dt", allow_none=False)
     dtype = jnp.result_type(P.dtype, q0.dtype)
@@ -215,16 +241,16 @@ def track(chain: Chain, poses, q0, *, dt, config=None, qdot_max=None, qddot_max=
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
     tr = _track_core(chain, cfg, Pf, qf, jnp.asarray(dt, dtype),
                      limits_arg(qdot_max, "qdot_max", dtype),
-                     limits_arg(qddot_max, "qddot_max", dtype), mode=mode, order=order,
+                     limits_arg(qddot_max, "qddot_max", dtype), task, mode=mode, order=order,
                      parts=_judged_parts(cfg), ee=ee)
     return _unflatten(tr, lead)
 
 
 @partial(jax.jit, static_argnames=("order", "n_samples", "parts", "ee"))
-def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, parts, ee):
+def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, task, order, n_samples, parts, ee):
     def one(Ti, qi):
         Ti, _ = sanitize_targets(Ti)
-        lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype, ee)
+        lane = law.setup(chain, cfg, dt, vmax, frac * amax, qi.dtype, ee, task)
         n = n_samples - 1
         Ys = jnp.broadcast_to(Ti, (n, 4, 4))
         zero = jnp.zeros_like(Ys)
@@ -245,18 +271,22 @@ def _generate_core(chain, cfg, T, q0, dt, vmax, amax, frac, order, n_samples, pa
         vel = jnp.clip(spline.knot_velocities(qs, M, dt) / f, -vmax, vmax)
         t = jnp.arange(n_samples, dtype=qi.dtype) * h
         in_lim = jnp.all(_in_limits(chain, qs))
+        d, clear = _clearance(chain, task, qs)
         return Trajectory(
             t=t, q=qs, qdot=vel, qddot=M / (f * f), pos_err=pe, rot_err=re, locked=locked,
-            success=reached & in_lim, status=_status(reached, in_lim, locked, reached),
+            success=reached & in_lim & clear,
+            status=_status(reached, in_lim, locked, reached, clear),
             steps=steps, duration=steps * h, max_speed=jnp.minimum(v_all / f, vmax),
-            max_acceleration=a_all / (f * f), joint_names=tuple(chain.active_joint_names))
+            max_acceleration=a_all / (f * f), clearance=d,
+            joint_names=tuple(chain.active_joint_names))
 
     return jax.vmap(one)(T, q0)
 
 
 def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None,
              order: int = 1, n_samples: int | None = None,
-             max_duration: float = 10.0, accel_fraction=0.5, ee=0) -> Trajectory:
+             max_duration: float = 10.0, accel_fraction=0.5, ee=0, collision=None,
+             world=None, margin=0.0) -> Trajectory:
     """Trajectory generation: a feasible joint trajectory from ``q0`` (at rest) to the goal
     pose ``T_target`` ``(4, 4)`` or ``(..., 4, 4)`` (thesis 1.3.3, law 3.55 for ``order=1``,
     3.69 for ``order=2``).
@@ -272,7 +302,9 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     small; ``accel_fraction=1`` asks the samples for the full limit and stretches more.
 
     ``T_target`` is checked as the poses of :func:`track`, ``q0`` by :func:`check_start`;
-    ``ee`` selects the end-effector by index or name.
+    ``ee`` selects the end-effector by index or name; ``collision``, ``world`` and ``margin``
+    keep the spheres the margin apart as in :func:`track` (the samples are checked; the
+    spline between them is not).
 
     ``n_samples`` (static) fixes the number of samples (default ``max_duration / dt + 1``);
     ``Trajectory.steps`` is the first sample within the config's tolerance (default
@@ -283,6 +315,7 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
         raise ValueError(f"order must be 1 or 2, got {order!r}")
     q0 = check_start(chain, q0, "q0")
     ee = ee_index(chain, ee)
+    task = _task(chain, collision, world, margin)
     T = check_poses(T_target, "T_target")
     positive(dt, "dt", allow_none=False)
     positive(qdot_max, "qdot_max", allow_none=False)
@@ -301,6 +334,7 @@ def generate(chain: Chain, T_target, q0, *, dt, qdot_max, qddot_max, config=None
     qf = jnp.broadcast_to(q0.astype(dtype), lead + (chain.dof,)).reshape((B, chain.dof))
     tr = _generate_core(chain, cfg, Tf, qf, jnp.asarray(dt, dtype),
                         jnp.asarray(qdot_max, dtype), jnp.asarray(qddot_max, dtype),
-                        jnp.asarray(accel_fraction, dtype), order=order, n_samples=int(n_samples),
+                        jnp.asarray(accel_fraction, dtype), task, order=order,
+                        n_samples=int(n_samples),
                         parts=_judged_parts(cfg), ee=ee)
     return _unflatten(tr, lead)

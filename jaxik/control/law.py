@@ -18,6 +18,14 @@ Every step is then made feasible (:func:`feasible_step`, the feasibility interva
 ``qddot_max dt^2``. A step whose pose residual w.r.t. the next target is larger than that of
 standing still, or that is not finite, is rejected: the lane keeps its configuration ("locks",
 3.2) and tries again at the next sample.
+
+With a collision model (``Lane.task``, a :class:`jaxik.solvers.collision_task.CollisionTask`)
+the hinge rows ``r = sqrt(w) max(0, margin + activation - d)`` of the solvers are stacked under
+the pose error with their Jacobian and driven to zero by the same law (first order: gain
+``k``; second order: ``Kp r + Kd dr/dt``), so a pair closer than the activation distance is
+pushed apart in the task's null space, or against the task when the two conflict (least
+squares). A step that ends closer than the margin and closer than where it started is
+rejected as a divergent one is: the arm holds still.
 """
 
 from __future__ import annotations
@@ -28,12 +36,14 @@ import jax
 import jax.numpy as jnp
 
 from ..kinematics import ee_pose_lane
+from ..solvers import collision_task
 from ..solvers.joint_maps import JointMap
 from ..solvers.linalg import damped_solve, dot
 from ..solvers.redundancy import Context, JointMidrange, ZghalCost
 from ..solvers.residual import error_jacobian, resolve_metric
 
-__all__ = ["Lane", "Carry", "setup", "first_order", "second_order", "feasible_step"]
+__all__ = ["Lane", "Carry", "setup", "first_order", "second_order", "feasible_step",
+           "clearance_rows"]
 
 
 class Lane(NamedTuple):
@@ -49,6 +59,7 @@ class Lane(NamedTuple):
     vmax: jnp.ndarray     # per-joint speed limit (inf: none)
     amax: jnp.ndarray     # per-joint acceleration limit (inf: none)
     ee: int = 0           # the end-effector that follows the targets (static)
+    task: object = None   # the collision constraint (CollisionTask) or None
 
 
 class Carry(NamedTuple):
@@ -57,13 +68,13 @@ class Carry(NamedTuple):
     lam2: jnp.ndarray     # squared damping (DLS(ADF) state)
 
 
-def setup(chain, cfg, dt, qdot_max, qddot_max, dtype, ee: int = 0):
+def setup(chain, cfg, dt, qdot_max, qddot_max, dtype, ee: int = 0, task=None):
     jm = JointMap(cfg.joint_map, chain, dtype)
     n = chain.dof
     vmax = jnp.broadcast_to(jnp.asarray(jnp.inf if qdot_max is None else qdot_max, dtype), (n,))
     amax = jnp.broadcast_to(jnp.asarray(jnp.inf if qddot_max is None else qddot_max, dtype), (n,))
     return Lane(chain, resolve_metric(cfg.metric), jm, jm.lo, jm.hi, jm.mask,
-                jnp.asarray(dt, dtype), vmax, amax, int(ee))
+                jnp.asarray(dt, dtype), vmax, amax, int(ee), task)
 
 
 def _lam2(cfg, carry, dtype):
@@ -143,14 +154,38 @@ def feasible_step(lane, q, dq, dq_prev):
     return qn - q
 
 
-def _accept(lane, cfg, carry, q_new, dq_new, T_next, e_stay):
+def clearance_rows(lane, q, gain_r, gain_v=None, qd=None):
+    """The collision rows at ``q``: ``(J_r (R, n), rhs_r (R,), d)`` with ``rhs_r = gain_r r``
+    (plus ``gain_v J_r qd`` for the second order law) and ``d`` the smallest distance; None
+    without a collision model."""
+    if lane.task is None:
+        return None
+    r, Jr, d = collision_task.rows(lane.chain, lane.task, q, jacobian=True)
+    rhs = gain_r * r
+    if gain_v is not None:
+        rhs = rhs + gain_v * (Jr @ qd)
+    return Jr, rhs, d
+
+
+def _stacked(Je, rhs, col):
+    if col is None:
+        return Je, rhs
+    return jnp.concatenate([Je, col[0]], 0), jnp.concatenate([rhs, col[1]], 0)
+
+
+def _accept(lane, cfg, carry, q_new, dq_new, T_next, e_stay, col=None):
     """Divergence lock: accept the step when its residual w.r.t. the next target does not
-    exceed that of standing still (and everything is finite)."""
+    exceed that of standing still (and everything is finite); with a collision model, also
+    when it ends at least the margin clear or no closer than it started."""
     sg = jax.lax.stop_gradient
     e_new = lane.metric(ee_pose_lane(lane.chain, sg(q_new), lane.ee), sg(T_next))
     n_new, n_old = dot(e_new, e_new), dot(e_stay, e_stay)
     tiny = (64 * jnp.finfo(q_new.dtype).eps) ** 2
     ok = jnp.isfinite(n_new) & jnp.all(jnp.isfinite(q_new)) & (n_new <= n_old * (1 + 1e-9) + tiny)
+    if col is not None:
+        d_new = collision_task.clearance(lane.chain, lane.task, sg(q_new))
+        margin = jnp.asarray(lane.task.margin, q_new.dtype)
+        ok = ok & ((d_new >= margin) | (d_new >= sg(col[2])))
     q_out = jnp.where(ok, q_new, carry.q)
     dq_out = jnp.where(ok, dq_new, jnp.zeros_like(dq_new))
     lam2 = carry.lam2
@@ -198,9 +233,11 @@ def first_order(lane, cfg, carry, T_now, T_next, T_dot):
     k = _gain(cfg, lane)
     ff = jnp.asarray(cfg.feedforward, q.dtype)
     rhs = k * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_dot,))[1]
-    dq = feasible_step(lane, q, _with_limits(lane, cfg, carry, q, T, Je, J6, rhs), carry.dq)
+    col = clearance_rows(lane, q, k)
+    Ja, rhs_a = _stacked(Je, rhs, col)
+    dq = feasible_step(lane, q, _with_limits(lane, cfg, carry, q, T, Ja, J6, rhs_a), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))
-    return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay)
+    return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay, col)
 
 
 def second_order(lane, cfg, carry, T_now, T_next, T_dot, T_ddot):
@@ -219,7 +256,9 @@ def second_order(lane, cfg, carry, T_now, T_next, T_dot, T_ddot):
     Kd = 2.0 * jnp.sqrt(Kp) if cfg.Kd is None else jnp.asarray(cfg.Kd, q.dtype)
     rhs = jdot + Kd * edot + Kp * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,),
                                                      (T_ddot,))[1]
-    qdd = _resolve(lane, cfg, carry, q, T, Je, J6, rhs)
+    col = clearance_rows(lane, q, Kp, Kd, qd)
+    Ja, rhs_a = _stacked(Je, rhs, col)
+    qdd = _resolve(lane, cfg, carry, q, T, Ja, J6, rhs_a)
     dq = feasible_step(lane, q, dt * (qd + dt * qdd), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))
-    return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay)
+    return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay, col)

@@ -25,6 +25,8 @@ class TrajectoryStatus(enum.IntEnum):
     LOCKED = 2           # some step was rejected (the arm held still), yet all samples in tol.
     OUT_OF_TOLERANCE = 3  # some sample outside the tolerance
     OUT_OF_LIMITS = 4    # some sample outside the joint limits
+    IN_COLLISION = 5     # some sample closer than the margin (a collision model was given);
+    #                      applies before OUT_OF_LIMITS and after every other condition
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,10 +48,12 @@ class Trajectory:
     * ``pos_err``, ``rot_err (..., S)``: distance (m) and rotation angle (rad) between the
       end-effector pose and the target of each sample;
     * ``locked (..., S)``: samples where a step was rejected and the arm held still (3.2);
+    * ``clearance (..., S)``: the collision model's smallest signed distance (m) at each
+      sample (self pairs and the world), ``inf`` when the call had no model;
     * ``success (...)``: every sample within tolerance and the joint limits (``generate``: the
       goal pose reached within tolerance, every sample within limits); the tolerance applies
       to the parts of the pose the metric constrains (a position-only metric is not judged on
-      the orientation);
+      the orientation); with a collision model, every sample at least the margin clear;
     * ``status (...)``: a :class:`TrajectoryStatus` code;
     * ``steps (...)``: number of steps taken until the goal was reached (``generate``; ``S-1``
       for ``track``), ``duration (...)``: ``t`` at that sample;
@@ -72,6 +76,7 @@ class Trajectory:
     duration: Any
     max_speed: Any
     max_acceleration: Any
+    clearance: Any = None
     joint_names: tuple = ()
     interpolation: str = "cubic"
 
@@ -98,7 +103,7 @@ class Trajectory:
     def to_dataframe(self, *, until_reached: bool = False, degrees: bool = False):
         """A time-stamped joint table (pandas) a controller can take: columns ``t``, then
         ``<joint>``, ``<joint>_dot``, ``<joint>_ddot`` per joint, ``pos_err``, ``rot_err``,
-        ``locked``; with a batch, a leading ``trajectory`` column (flat index).
+        ``locked`` (and ``clearance`` after a call with a collision model); with a batch, a leading ``trajectory`` column (flat index).
         ``until_reached=True`` keeps the samples up to ``steps`` (the goal of ``generate``)."""
         import pandas as pd
 
@@ -132,6 +137,8 @@ class Trajectory:
             cols["pos_err"] = flat(self.pos_err, ())[b, :end]
             cols["rot_err"] = flat(self.rot_err, ())[b, :end]
             cols["locked"] = flat(self.locked, ())[b, :end]
+            if self.clearance is not None and np.isfinite(np.asarray(self.clearance)).any():
+                cols["clearance"] = flat(self.clearance, ())[b, :end]
             frames.append(pd.DataFrame(cols))
         return frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
 
@@ -176,7 +183,7 @@ class Trajectory:
 jax.tree_util.register_dataclass(
     Trajectory,
     data_fields=["t", "q", "qdot", "qddot", "pos_err", "rot_err", "locked", "success", "status",
-                 "steps", "duration", "max_speed", "max_acceleration"],
+                 "steps", "duration", "max_speed", "max_acceleration", "clearance"],
     meta_fields=["joint_names", "interpolation"])
 
 
