@@ -412,3 +412,45 @@ def test_solve_with_a_collision_model_and_a_world(tmp_path, capsys):
             (["--collision", str(tmp_path / "none.json")], "--collision cannot read")):
         with pytest.raises(SystemExit, match=match):
             main(["solve", "--robot", "puma", "--random", "2", "--quiet", *argv])
+
+
+def test_a_stream_with_a_collision_model_resumes_only_with_the_same_one(tmp_path, capsys):
+    """``--targets --out X.parquet`` with ``--collision --world --margin``: the successes of
+    the stream are the margin clear of the floor (re-checked in numpy as above), and a resume
+    with another margin or another world is refused with the field named."""
+    import pandas as pd
+
+    import jaxik.collision as col
+
+    puma = jaxik.load_robot("puma")
+    model = col.CollisionModel.from_links({"forearm": ("link3", [[0.0, 0.0, 0.0, 0.08]]),
+                                           "wrist": ("link6", [[0.0, 0.0, 0.05, 0.05]])})
+    m, w, w2 = tmp_path / "m.json", tmp_path / "w.json", tmp_path / "w2.json"
+    model.save(m)
+    col.World(planes=([[0.0, 0.0, 1.0]], [-0.2])).save(w)
+    col.World(planes=([[0.0, 0.0, 1.0]], [-0.3])).save(w2)
+    T = np.asarray(jaxik.fk(puma, puma.random_q(48, seed=5)))
+    np.savez(tmp_path / "t.npz", T=T)
+    out = tmp_path / "s.parquet"
+
+    def cmd(world, margin, *more):
+        return ["solve", "--robot", "puma", "--targets", str(tmp_path / "t.npz"), "--out",
+                str(out), "--chunk", "24", "--collision", str(m), "--world", str(world),
+                "--margin", margin, "--quiet", *more]
+
+    assert main(cmd(w, "0.01")) == 0
+    assert "margin 0.01 m" in capsys.readouterr().out
+    df = pd.read_parquet(out)
+    assert len(df) == 48
+    ok = df["success"].to_numpy()
+    assert ok.sum() >= 24
+    q = df[[f"q_{n}" for n in puma.active_joint_names]].to_numpy()
+    L = np.asarray(jaxik.link_poses(puma, q))
+    for link, (x, y, z, r) in (("link3", (0, 0, 0, 0.08)), ("link6", (0, 0, 0.05, 0.05))):
+        F = L[:, puma.link_names.index(link)]
+        c = F[:, :3, :3] @ np.array([x, y, z]) + F[:, :3, 3]
+        assert np.all(c[ok, 2] - (-0.2) - r >= 0.01 - 1e-12)
+    for argv, field in ((cmd(w, "0.02", "--resume"), r"solve\.margin differ"),
+                        (cmd(w2, "0.01", "--resume"), r"solve\.world differ")):
+        with pytest.raises(SystemExit, match=field):
+            main(argv)

@@ -167,11 +167,8 @@ def run_solve(args) -> int:
     if args.out:
         check_out_path(args.out)
     wants_collision = wants_collision_options(args)
-    if streaming and wants_collision:
-        raise ValueError("--collision / --srdf / --world / --margin: not available in a "
-                         "stream (--targets with a .parquet --out); write a .csv or .npz")
     if streaming:
-        return _run_stream(args)
+        return _run_stream(args, wants_collision)
     chain = load_model(args)
     collision = collision_options(args, chain) if wants_collision else {}
     dtype = np.float32 if args.float32 else np.float64
@@ -285,8 +282,9 @@ def _solve_options(args):
     return cfg, seeds, extra, default
 
 
-def _run_stream(args) -> int:
-    """``--targets FILE --out FILE.parquet``: :func:`jaxik.stream.solve_stream`."""
+def _run_stream(args, wants_collision: bool) -> int:
+    """``--targets FILE --out FILE.parquet``: :func:`jaxik.stream.solve_stream` (the collision
+    model, world and margin are solve arguments: the resume manifest compares them)."""
     import signal
 
     from .. import distributed, stream
@@ -297,6 +295,7 @@ def _run_stream(args) -> int:
                                               args.process_id)
     chain = load_model(args)
     cfg, seeds, extra, default = _solve_options(args)
+    collision = collision_options(args, chain) if wants_collision else {}
     chunk = args.chunk or stream.STREAM_CHUNK
     try:
         with stream.open_targets(args.targets) as r:
@@ -318,7 +317,7 @@ def _run_stream(args) -> int:
             chain, args.targets, out, chunk_size=chunk, resume=args.resume,
             progress=not args.quiet, share=share,
             dtype=np.float32 if args.float32 else np.float64, config=cfg, seed=args.seed,
-            seeds=seeds, **extra)
+            seeds=seeds, **extra, **collision)
     except ValueError as exc:
         msg = str(exc)
         if msg.startswith(str(args.targets)):  # a bad row of the file (the reader counts from 1)
@@ -336,6 +335,9 @@ def _run_stream(args) -> int:
     print(f"robot {chain.name} ({chain.dof} dof), {m} targets in {summary['chunks']} chunk(s) "
           f"of {chunk}, config {name}"
           f"{f', seeds {seeds}' if seeds else ''}")
+    if collision:
+        print(f"collision: {collision['collision']!r}, world {collision['world']!r}, margin "
+              f"{collision['margin']:g} m")
     if summary["skipped"]:
         print(f"resumed: {summary['skipped']} chunk(s) were already written")
     print(f"success {100 * summary['solved'] / max(m, 1):.2f} %")

@@ -36,7 +36,7 @@ from ..solvers.residual import metric_size
 from ..solvers.result import IKResult
 from .pick import merge_stage, pick, score, select_rows, stack_trials
 from .plan import Plan, Stage
-from .starts import analytic_starts, midpose_core, random_starts
+from .starts import FREE_DRAW, analytic_starts, free_first, midpose_core, random_starts
 
 __all__ = ["run_plan", "race_configs"]
 
@@ -146,10 +146,16 @@ class _Run:
         if st.kind == "analytic":  # closed-form solutions at K redundancy values (PR2 arms)
             starts = analytic_starts(self.chain, T, st.k, dtype, q0)
             return self.trials(self.parallel_cfg(), T, starts, active, True)
+        # with a collision constraint, FREE_DRAW candidates per start, the free ones first
+        draw = FREE_DRAW if self.cfg.collision is not None else 1
         if st.kind == "kdtree":
-            starts = self.runner.kdtree_starts(self.index, T, st.k, active)
+            m = min(draw * st.k, self.index.tree.n_points)
+            starts = free_first(self.chain, self.cfg,
+                                self.runner.kdtree_starts(self.index, T, m, active), st.k)
         else:
-            rnd = random_starts(self.chain, st.k - 1, self.seed, i, dtype)
+            rnd = free_first(self.chain, self.cfg,
+                             random_starts(self.chain, draw * (st.k - 1), self.seed, i, dtype),
+                             st.k - 1)
             starts = jnp.concatenate([q0[:, None], jnp.broadcast_to(rnd, (N,) + rnd.shape)], 1)
         cfg = self.parallel_cfg() if st.parallel else self.serial_cfg(st.k)
         return self.trials(cfg, T, starts, active, st.parallel)

@@ -15,9 +15,10 @@ from ..analytic import closed_form as pr2
 from ..chain import Chain
 from ..kdtree import SeedBank, SeedIndex, build_seed_index, chain_key, lookup, seed_bank
 from .. import rotations as rot
+from ..solvers import frames
 from ..solvers.inputs import check_targets, is_concrete
 
-__all__ = ["random_starts", "kdtree_starts", "analytic_starts", "default_seed_index", "as_index",
+__all__ = ["random_starts", "kdtree_starts", "free_first", "FREE_DRAW", "analytic_starts", "default_seed_index", "as_index",
            "midpose", "midpose_core", "ANALYTIC_GRID"]
 
 #: shoulder-pan angles of the ``analytic`` strategy's grid (evenly across the joint's range)
@@ -42,6 +43,26 @@ def random_starts(chain: Chain, k: int, seed, stage: int, dtype):
     u = jax.random.uniform(key, (k, chain.dof), dtype=dtype)
     lo, hi = nominal_limits(chain, dtype)
     return lo + (hi - lo) * u
+
+
+#: with a collision constraint, candidates drawn (random) or looked up (kd-tree) per start kept
+FREE_DRAW = 4
+
+
+@partial(jax.jit, static_argnames=("k",))
+def free_first(chain: Chain, cfg, cand, k: int):
+    """The first ``k`` of the candidate starts ``cand (..., M, dof)`` after a stable ranking
+    that puts those in collision (the config's constraint, world included: clearance below
+    the margin) behind every collision-free one: ``(..., k, dof)``. Without a constraint,
+    the first ``k``. Each row of candidates is ranked on its own."""
+    if getattr(cfg, "collision", None) is None or k <= 0:
+        return cand[..., :k, :]
+    lead, M = cand.shape[:-2], cand.shape[-2]
+    flat = cand.reshape((-1, cand.shape[-1]))
+    d = jax.vmap(lambda q: frames.clearance(chain, cfg, q))(flat).reshape(lead + (M,))
+    bad = (d < jnp.asarray(cfg.collision.margin).astype(d.dtype)).astype(jnp.int32)
+    order = jnp.argsort(bad, axis=-1, stable=True)[..., :k]
+    return jnp.take_along_axis(cand, order[..., None], axis=-2)
 
 
 _INDEX_CACHE = Memo(64)
