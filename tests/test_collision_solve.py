@@ -178,8 +178,8 @@ def test_bad_input_names_the_argument():
     with pytest.raises(ValueError, match="collision: the model was not built for this chain"):
         jaxik.solve(chain, T, collision=col.CollisionModel.from_links(
             {"wrist": ("wrist_3_link", [[0, 0, 0, 0.05]])}))
-    many = col.World(spheres=(np.zeros((2, 1, 3)), np.ones((2, 1))))
-    with pytest.raises(ValueError, match="world: the solvers take one world"):
+    many = col.World(spheres=(np.zeros((3, 1, 3)), np.ones((3, 1))))     # 3 worlds, 2 targets
+    with pytest.raises(ValueError, match=r"world: a world of batch shape \(3,\) gives each"):
         jaxik.solve_batch(chain, T, collision=model, world=many)
     with pytest.raises(ValueError, match="world must be"):
         jaxik.solve(chain, T, collision=model, world=[1, 2])

@@ -26,13 +26,13 @@ def scene():
     return puma, model, world
 
 
-def _numpy_clearance(puma, q):
+def _numpy_clearance(puma, q, floor=-0.2):
     L = np.asarray(jaxik.link_poses(puma, np.asarray(q)))
     d = []
     for link, (x, y, z, r) in SPHERES:
         F = L[:, puma.link_names.index(link)]
         c = F[:, :3, :3] @ np.array([x, y, z]) + F[:, :3, 3]
-        d.append(c[:, 2] + 0.2 - r)
+        d.append(c[:, 2] - floor - r)
     return np.min(d, axis=0)
 
 
@@ -63,3 +63,33 @@ def test_a_kdtree_solve_with_a_model_claims_only_clear_answers(scene):
     assert np.all(_numpy_clearance(puma, res.q)[ok] >= MARGIN - 1e-12)
     pos = np.linalg.norm(np.asarray(jaxik.fk(puma, res.q))[:, :3, 3] - T[:, :3, 3], axis=1)
     assert np.all(pos[ok] <= 1e-6)
+
+
+def test_one_world_per_target_equals_each_world_alone(scene):
+    """A world with a batch axis: each target is solved with its own world (floors at six
+    heights), the answer of that target and world alone; solve_batch in pieces of three
+    worlds gives the same; every success is its own world's margin clear."""
+    puma, model, _ = scene
+    heights = np.array([-0.2, -0.05, 0.0, -0.1, -0.3, 0.05])
+    W = col.World(planes=(np.tile([[0.0, 0.0, 1.0]], (6, 1, 1)), heights[:, None]))
+    T = np.asarray(jaxik.fk(puma, puma.random_q(6, seed=11)))
+    W3 = col.World(planes=(np.tile([[0.0, 0.0, 1.0]], (3, 1, 1)), heights[:3, None]))
+    first = jaxik.solve(puma, T[:3], collision=model, world=W3, margin=MARGIN)
+    batch = jaxik.solve_batch(puma, T, collision=model, world=W, margin=MARGIN, chunk_size=3)
+    for i, h in enumerate(heights):
+        own = col.World(planes=([[0.0, 0.0, 1.0]], [h]))
+        alone = jaxik.solve(puma, T[i], collision=model, world=own, margin=MARGIN)
+        for r in ((batch, i),) + (((first, i),) if i < 3 else ()):
+            res, j = r
+            for f in ("success", "status", "trial", "iterations", "n_trials"):
+                assert int(np.asarray(getattr(res, f))[j]) == int(np.asarray(getattr(alone, f)))
+            np.testing.assert_allclose(np.asarray(res.q)[j], np.asarray(alone.q), atol=1e-9)
+        if bool(alone.success):
+            d = _numpy_clearance(puma, np.asarray(alone.q)[None], h)
+            assert d[0] >= MARGIN - 1e-12
+    ok = np.asarray(batch.success)
+    assert ok.sum() >= 3
+    with pytest.raises(ValueError, match=r"world: a world of batch shape \(6,\)"):
+        jaxik.solve(puma, T[:4], collision=model, world=W)
+    with pytest.raises(ValueError, match="q0: with a world of batch shape"):
+        jaxik.solve(puma, T, np.zeros((4, puma.dof)), collision=model, world=W)

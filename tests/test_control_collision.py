@@ -64,6 +64,18 @@ def test_track_keeps_the_margin_and_follows_the_path_where_clear(scene, order):
     assert "clearance" in tr.to_dataframe().columns
     if order == 2:
         return
+    # the floor raised 1 cm past the start's sphere (new world values: no new program): the
+    # arm climbs out, gaining clearance at every step until it is the margin clear
+    t0 = float(d[0])
+    up = col.World(planes=([[0.0, 0.0, 1.0]], [floor + t0 + 0.01]))
+    tr_in = control.track(arm, P, Q0, dt=DT, config=cfg, collision=model, world=up,
+                          margin=MARGIN)
+    d_in = _numpy_clearance(arm, tr_in.q, floor + t0 + 0.01)
+    assert d_in[0] == pytest.approx(-0.01, abs=1e-12)
+    first_clear = int(np.argmax(d_in >= MARGIN))
+    assert first_clear > 0 and np.all(np.diff(d_in[:first_clear + 1]) > 0)
+    assert d_in[first_clear:].min() >= MARGIN - 1e-12
+    assert int(tr_in.status) == TrajectoryStatus.IN_COLLISION and not bool(tr_in.success)
     plain = control.track(arm, P, Q0, dt=DT, config=cfg, order=order)
     assert np.isinf(np.asarray(plain.clearance)).all()
     assert "clearance" not in plain.to_dataframe().columns

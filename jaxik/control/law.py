@@ -25,7 +25,9 @@ the pose error with their Jacobian and driven to zero by the same law (first ord
 ``k``; second order: ``Kp r + Kd dr/dt``), so a pair closer than the activation distance is
 pushed apart in the task's null space, or against the task when the two conflict (least
 squares). A step that ends closer than the margin and closer than where it started is
-rejected as a divergent one is: the arm holds still.
+rejected as a divergent one is: the arm holds still. Inside the margin (an arm that starts
+there) the step is the collision rows' alone, the pose rows left out, and it is taken when
+it gains clearance, until the arm is clear.
 """
 
 from __future__ import annotations
@@ -167,25 +169,35 @@ def clearance_rows(lane, q, gain_r, gain_v=None, qd=None):
     return Jr, rhs, d
 
 
-def _stacked(Je, rhs, col):
+def _stacked(lane, Je, rhs, col):
+    """The pose rows and the collision rows in one system; inside the margin the pose rows
+    are left out (weight 0), so the step is the escape alone."""
     if col is None:
         return Je, rhs
-    return jnp.concatenate([Je, col[0]], 0), jnp.concatenate([rhs, col[1]], 0)
+    inside = col[2] < jnp.asarray(lane.task.margin, Je.dtype)
+    w = jnp.where(jax.lax.stop_gradient(inside), 0.0, 1.0).astype(Je.dtype)
+    return (jnp.concatenate([w * Je, col[0]], 0),
+            jnp.concatenate([w * rhs, col[1]], 0))
 
 
 def _accept(lane, cfg, carry, q_new, dq_new, T_next, e_stay, col=None):
     """Divergence lock: accept the step when its residual w.r.t. the next target does not
-    exceed that of standing still (and everything is finite); with a collision model, also
-    when it ends at least the margin clear or no closer than it started."""
+    exceed that of standing still (and everything is finite). With a collision model, a step
+    must end at least the margin clear or no closer than it started; from inside the margin,
+    a step that gains clearance is accepted even when the pose residual grows."""
     sg = jax.lax.stop_gradient
     e_new = lane.metric(ee_pose_lane(lane.chain, sg(q_new), lane.ee), sg(T_next))
     n_new, n_old = dot(e_new, e_new), dot(e_stay, e_stay)
     tiny = (64 * jnp.finfo(q_new.dtype).eps) ** 2
-    ok = jnp.isfinite(n_new) & jnp.all(jnp.isfinite(q_new)) & (n_new <= n_old * (1 + 1e-9) + tiny)
+    finite = jnp.isfinite(n_new) & jnp.all(jnp.isfinite(q_new))
+    ok = finite & (n_new <= n_old * (1 + 1e-9) + tiny)
     if col is not None:
         d_new = collision_task.clearance(lane.chain, lane.task, sg(q_new))
+        d_old = sg(col[2])
         margin = jnp.asarray(lane.task.margin, q_new.dtype)
-        ok = ok & ((d_new >= margin) | (d_new >= sg(col[2])))
+        # inside the margin, a step that gains clearance is taken even at the task's cost
+        ok = (ok | (finite & (d_old < margin) & (d_new > d_old))) & \
+            ((d_new >= margin) | (d_new >= d_old))
     q_out = jnp.where(ok, q_new, carry.q)
     dq_out = jnp.where(ok, dq_new, jnp.zeros_like(dq_new))
     lam2 = carry.lam2
@@ -234,7 +246,7 @@ def first_order(lane, cfg, carry, T_now, T_next, T_dot):
     ff = jnp.asarray(cfg.feedforward, q.dtype)
     rhs = k * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,), (T_dot,))[1]
     col = clearance_rows(lane, q, k)
-    Ja, rhs_a = _stacked(Je, rhs, col)
+    Ja, rhs_a = _stacked(lane, Je, rhs, col)
     dq = feasible_step(lane, q, _with_limits(lane, cfg, carry, q, T, Ja, J6, rhs_a), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))
     return _accept(lane, cfg, carry, q + dq, dq, T_next, e_stay, col)
@@ -257,7 +269,7 @@ def second_order(lane, cfg, carry, T_now, T_next, T_dot, T_ddot):
     rhs = jdot + Kd * edot + Kp * e + ff * jax.jvp(lambda Y: lane.metric(T, Y), (T_now,),
                                                      (T_ddot,))[1]
     col = clearance_rows(lane, q, Kp, Kd, qd)
-    Ja, rhs_a = _stacked(Je, rhs, col)
+    Ja, rhs_a = _stacked(lane, Je, rhs, col)
     qdd = _resolve(lane, cfg, carry, q, T, Ja, J6, rhs_a)
     dq = feasible_step(lane, q, dt * (qd + dt * qdd), carry.dq)
     e_stay = lane.metric(jax.lax.stop_gradient(T), jax.lax.stop_gradient(T_next))

@@ -28,6 +28,7 @@ from .plan import DEFAULT_SEEDS, Plan, parse_plan
 from .schedule import ENGINE_CHUNK, MIN_PIECE, POOL_CHUNK, even_split, pieces, run_pieces
 from .starts import as_index
 from .traced import TracedRunner
+from .worlds import WORLD_PIECE, batched_world, solve_per_world
 
 __all__ = ["solve", "solve_batch", "multistart_solve", "pieces", "even_split",
            "MIN_PIECE", "POOL_CHUNK", "ENGINE_CHUNK"]
@@ -153,7 +154,9 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
 
     Collision-aware IK (docs/collision.md): ``collision`` a
     :class:`jaxik.collision.CollisionModel` of this chain, ``world`` a
-    :class:`jaxik.collision.World` (one for all targets) or None, ``margin`` metres >= 0:
+    :class:`jaxik.collision.World` (one for all targets; with a leading batch shape ``B``,
+    one per leading index of ``T_target``, :mod:`jaxik.multistart.worlds`) or None,
+    ``margin`` metres >= 0:
     success also needs every checked pair of the robot's spheres and every sphere-obstacle
     pair ``margin`` apart, judged again at the returned configuration; the restart pool's
     first starts are collision-free; a target whose pose is reached only in collision
@@ -195,6 +198,11 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     NaN; ``q0``, ``seed`` and the config get none. Forward mode (``jax.jvp``) is not defined:
     use :func:`jaxik.solvers.implicit.solution_jacobian` for the whole derivative.
     """
+    if batched_world(world):    # one world per target: jaxik.multistart.worlds
+        return solve_per_world(solve, chain, T_target, q0, config, seeds=seeds, bank=bank,
+                               seed=seed, round_iters=round_iters,
+                               iters_per_trial=iters_per_trial, com=com, collision=collision,
+                               world=world, margin=margin, overrides=overrides)
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
                 overrides, com, collision, world, margin)
     T, lead = c.T, c.lead
@@ -255,6 +263,18 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     slots = _slots(workers, devices)
     if not (progress is False or progress is None or progress is True or callable(progress)):
         raise ValueError(f"progress must be True, False or a callable, got {progress!r}")
+    if batched_world(world):    # one world per target, in pieces of worlds
+        def told(info):
+            if progress is True:
+                print(f"\rsolve_batch: {info['done']}/{info['total']} worlds done, "
+                      f"{info['solved']} solved   ", end="", file=sys.stderr)
+            elif progress:
+                progress(info)
+        return solve_per_world(solve, chain, T_target, q0, config, seeds=seeds, bank=bank,
+                               seed=seed, round_iters=round_iters,
+                               iters_per_trial=iters_per_trial, com=com, collision=collision,
+                               world=world, margin=margin, overrides=overrides,
+                               piece=int(chunk_size or WORLD_PIECE), progress=told)
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
                 overrides, com, collision, world, margin)
     plan, T, q, cfg, lead, seed = c.plan, c.T, c.q, c.cfg, c.lead, c.seed

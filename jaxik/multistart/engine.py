@@ -149,7 +149,7 @@ class _Run:
         # with a collision constraint, FREE_DRAW candidates per start, the free ones first
         draw = FREE_DRAW if self.cfg.collision is not None else 1
         if st.kind == "kdtree":
-            m = min(draw * st.k, self.index.tree.n_points)
+            m = st.k if draw == 1 else max(st.k, min(draw * st.k, self.index.tree.n_points))
             starts = free_first(self.chain, self.cfg,
                                 self.runner.kdtree_starts(self.index, T, m, active), st.k)
         else:

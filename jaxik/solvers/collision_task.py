@@ -135,9 +135,9 @@ def task_override(chain, collision, world, margin) -> dict:
             raise ValueError(f"world must be a jaxik.collision.World or None, got "
                              f"{type(world).__name__}")
         if world.batch_shape != ():
-            raise ValueError(f"world: the solvers take one world for all targets (no batch "
-                             f"axis), got batch shape {world.batch_shape}; solve each world's "
-                             f"targets in their own call")
+            raise ValueError(f"world: this call takes one world for all its targets or "
+                             f"paths (no batch axis), got batch shape {world.batch_shape}; "
+                             f"jaxik.solve and jaxik.solve_batch take one world per target")
         if world.n_objects == 0:
             world = None
     if isinstance(margin, jax.core.Tracer):
