@@ -93,3 +93,9 @@ def test_one_world_per_target_equals_each_world_alone(scene):
         jaxik.solve(puma, T[:4], collision=model, world=W)
     with pytest.raises(ValueError, match="q0: with a world of batch shape"):
         jaxik.solve(puma, T, np.zeros((4, puma.dof)), collision=model, world=W)
+    for kw, match in ((dict(round_iters=0), "round_iters"), (dict(seed=-1), "seed"),
+                      (dict(margin=-0.1), "margin")):
+        with pytest.raises(ValueError, match=match):
+            jaxik.solve_batch(puma, T, **dict(dict(collision=model, world=W), **kw))
+    with pytest.raises(ValueError, match="world: a world needs a robot model"):
+        jaxik.solve(puma, T, world=W)
