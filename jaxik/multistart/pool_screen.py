@@ -20,9 +20,9 @@ the same trial starts:
    collision starts from that configuration (the constrained iterations push it clear along
    the pose's solutions).
 
-Measured (``benchmarks/bench_collision.py``, 2-core CPU, 10,000 targets): 0.37-0.41 of the
-plain solve's rate on the Panda and UR5 scenes, where one constrained pool for every target
-ran at 0.04-0.09.
+Measured (``benchmarks/bench_collision.py``, 2-core CPU, 10,000 targets): 0.51-0.63 of the
+plain solve's rate on the Panda, UR5 and self-collision scenes, where one constrained pool
+for every target ran at 0.04-0.09.
 
 A target's answer is a function of the target: its trials, their starts and iterations are
 the target's own, and a pool's result does not depend on the other targets it runs with
