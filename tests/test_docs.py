@@ -1,11 +1,13 @@
 """The documentation runs: every code block of README.md and docs/*.md is executed.
 
-* ``python`` blocks: all blocks of one page run in order in one fresh Python subprocess (one
-  namespace, so a later block uses the names of an earlier one), in a temporary directory.
-  Tracebacks name the page and its line (the code is compiled with the page as file name and
-  its own line numbers). ``JAX_ENABLE_X64`` is removed from the subprocess's environment, so a
-  page computes in float32 unless its code enables float64 itself, as a reader's would; XLA
-  flags are left as they are.
+* ``python`` blocks: all blocks of one page run in order in one namespace (a later block uses
+  the names of an earlier one), in a temporary directory of its own. The pages run one after
+  another in one Python subprocess (:class:`PageRuns`: one import of jax, and the compiled
+  programs that pages share are kept). Tracebacks name the page and its line (the code is
+  compiled with the page as file name and its own line numbers). ``JAX_ENABLE_X64`` is
+  removed from the subprocess's environment and float64 is switched off again before each
+  page, so a page computes in float32 unless its code enables float64 itself, as a reader's
+  would; XLA flags are left as they are.
 * ``bash`` blocks: run by ``bash -euo pipefail`` in the same directory, at their place in the
   page's order (so a python block can write the file a command reads), with ``jaxik`` the
   console script of this interpreter (``python -m jaxik.cli``). A runnable bash block holds
@@ -17,8 +19,8 @@
   silently.
 
 Examples state values with ``assert``; a ``# ->`` comment (an output nobody checks) fails the
-structure test. The pages run two at a time (``JAXIK_DOCS_JOBS``; one inside a pytest-xdist
-worker, whose sibling already uses the other core).
+structure test. The pages run in two such processes (``JAXIK_DOCS_JOBS``; one inside a
+pytest-xdist worker, whose sibling already uses the other core).
 """
 
 from __future__ import annotations
