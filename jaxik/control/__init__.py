@@ -15,6 +15,8 @@
   the joint limits and ``qdot_max dt``; divergent steps rejected (the arm holds still);
 * :func:`generate` drives the arm to a goal pose (law 3.55 / 3.69) within speed and acceleration
   limits and joins the samples with a clamped cubic spline checked at and between the samples;
+* both take ``collision=``, ``world=``, ``margin=`` (a :class:`jaxik.collision.CollisionModel`):
+  the spheres are kept the margin apart at every sample (``Trajectory.clearance``);
 * :class:`Trajectory`: the result pytree, with ``to_dataframe()``, ``plot()`` and ``sample(t)``.
 """
 
