@@ -147,15 +147,20 @@ class _Run:
             starts = analytic_starts(self.chain, T, st.k, dtype, q0)
             return self.trials(self.parallel_cfg(), T, starts, active, True)
         # with a collision constraint, FREE_DRAW candidates per start, the free ones first
-        draw = FREE_DRAW if self.cfg.collision is not None else 1
+        free = self.cfg.collision is not None
         if st.kind == "kdtree":
-            m = st.k if draw == 1 else max(st.k, min(draw * st.k, self.index.tree.n_points))
-            starts = free_first(self.chain, self.cfg,
-                                self.runner.kdtree_starts(self.index, T, m, active), st.k)
+            if free:
+                m = max(st.k, min(FREE_DRAW * st.k, self.index.tree.n_points))
+                starts = free_first(self.chain, self.cfg,
+                                    self.runner.kdtree_starts(self.index, T, m, active), st.k)
+            else:
+                starts = self.runner.kdtree_starts(self.index, T, st.k, active)
         else:
-            rnd = free_first(self.chain, self.cfg,
-                             random_starts(self.chain, draw * (st.k - 1), self.seed, i, dtype),
-                             st.k - 1)
+            if free:
+                rnd = free_first(self.chain, self.cfg, random_starts(
+                    self.chain, FREE_DRAW * (st.k - 1), self.seed, i, dtype), st.k - 1)
+            else:
+                rnd = random_starts(self.chain, st.k - 1, self.seed, i, dtype)
             starts = jnp.concatenate([q0[:, None], jnp.broadcast_to(rnd, (N,) + rnd.shape)], 1)
         cfg = self.parallel_cfg() if st.parallel else self.serial_cfg(st.k)
         return self.trials(cfg, T, starts, active, st.parallel)

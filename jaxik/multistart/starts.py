@@ -18,8 +18,8 @@ from .. import rotations as rot
 from ..solvers import frames
 from ..solvers.inputs import check_targets, is_concrete
 
-__all__ = ["random_starts", "kdtree_starts", "free_first", "FREE_DRAW", "analytic_starts", "default_seed_index", "as_index",
-           "midpose", "midpose_core", "ANALYTIC_GRID"]
+__all__ = ["random_starts", "kdtree_starts", "free_first", "FREE_DRAW", "analytic_starts",
+           "default_seed_index", "as_index", "midpose", "midpose_core", "ANALYTIC_GRID"]
 
 #: shoulder-pan angles of the ``analytic`` strategy's grid (evenly across the joint's range)
 ANALYTIC_GRID = 32
