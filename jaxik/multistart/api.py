@@ -253,6 +253,10 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     (``done``, ``total``, ``solved``, ``elapsed``, ``running`` lanes) after each piece and
     at most twice a second in between. Must be called outside ``jit``.
 
+    A ``world`` with a batch axis (one world per target, :mod:`jaxik.multistart.worlds`)
+    runs pieces of ``chunk_size`` worlds (default :data:`~jaxik.multistart.worlds.WORLD_PIECE`)
+    one after another on this thread; ``workers`` and ``devices`` are not used there.
+
     ``devices``: a sequence of ``jax.Device`` (e.g. ``jax.devices()``; on a CPU host the
     ``--xla_force_host_platform_device_count`` XLA flag makes several): the pieces run on them
     at once, one thread per device instead of ``workers`` threads, with the same answer.
