@@ -14,29 +14,32 @@ rad and on the spheres' clearance of its own floor, written out in numpy."""
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import benchkit  # noqa: E402
 
 SPHERES = (("link3", (0.0, 0.0, 0.0, 0.08)), ("link6", (0.0, 0.0, 0.05, 0.05)))
 MARGIN = 0.01
 
 
 def _verified(jaxik, puma, T, res, floors):
+    """Claims re-checked: the pose by :func:`benchkit.recheck` (FK at 1e-6 m / 1e-6 rad,
+    joints in range), the spheres' clearance of each target's own floor in numpy."""
     q = np.asarray(res.q)
-    ok = np.asarray(res.success).copy()
-    F = np.asarray(jaxik.fk(puma, q))
-    pos = np.linalg.norm(F[:, :3, 3] - T[:, :3, 3], axis=1)
-    c = (np.einsum("nij,nij->n", F[:, :3, :3], T[:, :3, :3]) - 1) / 2
-    rot = np.arccos(np.clip(c, -1, 1))
+    chk = benchkit.recheck(puma, q, T, np.asarray(res.success))
     L = np.asarray(jaxik.link_poses(puma, q))
     d = np.full(len(q), np.inf)
     for link, (x, y, z, r) in SPHERES:
         Fl = L[:, puma.link_names.index(link)]
         ctr = Fl[:, :3, :3] @ np.array([x, y, z]) + Fl[:, :3, 3]
         d = np.minimum(d, ctr[:, 2] - floors - r)
-    good = ok & (pos <= 1e-6) & (rot <= 1e-6) & (d >= MARGIN - 1e-12)
-    return good, int(np.sum(ok & ~good))
+    good = chk["verified"] & (d >= MARGIN - 1e-12)
+    return good, int(np.sum(chk["claimed"] & ~good))
 
 
 def main(argv=None) -> int:
@@ -45,8 +48,6 @@ def main(argv=None) -> int:
     p.add_argument("--n", type=int, default=1000)
     p.add_argument("--repeat", type=int, default=2)
     args = p.parse_args(argv)
-    import os
-
     import jax
     jax.config.update("jax_enable_x64", True)
     import jaxik

@@ -200,7 +200,8 @@ def solve(chain: Chain, T_target, q0=None, config: SolverConfig | str | None = N
     """
     if batched_world(world):    # one world per target: jaxik.multistart.worlds
         return solve_per_world(solve, chain, T_target, q0, config, seeds=seeds, bank=bank,
-                               seed=seed, round_iters=round_iters,
+                               seed=_scalar_arg(seed, "seed", 0),
+                               round_iters=_scalar_arg(round_iters, "round_iters", 1),
                                iters_per_trial=iters_per_trial, com=com, collision=collision,
                                world=world, margin=margin, overrides=overrides)
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
@@ -275,7 +276,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
             elif progress:
                 progress(info)
         return solve_per_world(solve, chain, T_target, q0, config, seeds=seeds, bank=bank,
-                               seed=seed, round_iters=round_iters,
+                               seed=_scalar_arg(seed, "seed", 0),
+                               round_iters=_scalar_arg(round_iters, "round_iters", 1),
                                iters_per_trial=iters_per_trial, com=com, collision=collision,
                                world=world, margin=margin, overrides=overrides,
                                piece=int(chunk_size or WORLD_PIECE), progress=told)

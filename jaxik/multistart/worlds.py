@@ -26,7 +26,7 @@ import numpy as np
 
 from ..collision.world import World
 from ..solvers.collision_task import task_override
-from ..solvers.inputs import check_int, check_targets, is_concrete
+from ..solvers.inputs import check_targets, is_concrete
 
 __all__ = ["batched_world", "solve_per_world", "WORLD_PIECE"]
 
@@ -46,16 +46,6 @@ def _hashable(v) -> bool:
     except TypeError:
         return False
     return not isinstance(v, (jax.Array, np.ndarray))
-
-
-def _int_arg(v, name, minimum):
-    """A concrete integer checked (0-d integer arrays taken), a traced one as it is."""
-    if isinstance(v, jax.core.Tracer):
-        return v
-    if isinstance(v, (np.ndarray, jax.Array)) and np.ndim(v) == 0 and \
-            np.issubdtype(np.asarray(v).dtype, np.integer):
-        v = int(v)
-    return check_int(v, name, minimum)
 
 
 def _follow(x, B, name, tail_ndim):
@@ -87,15 +77,14 @@ def solve_per_world(solve_fn, chain, T_target, q0, config, *, seeds, bank, seed,
                     round_iters, iters_per_trial, com, collision, world, margin, overrides,
                     piece=None, progress=None):
     """``solve_fn`` (:func:`jaxik.solve`) of each world's targets with that world (module
-    docstring); ``piece``: worlds per compiled call (None: all at once); ``progress``: None,
+    docstring; ``seed`` and ``round_iters`` checked by the caller); ``piece``: worlds per
+    compiled call (None: all at once); ``progress``: None,
     or a callable receiving ``dict(done, total, solved)`` (worlds) after each piece.
     Returns the :class:`~jaxik.IKResult` with the targets' leading shape."""
     if collision is None:
         raise ValueError("world: a world needs a robot model; pass collision=model "
                          "(jaxik.collision.from_urdf) as well")
     task_override(chain, collision, None, margin)       # the model and the margin, checked
-    seed = _int_arg(seed, "seed", 0)
-    round_iters = _int_arg(round_iters, "round_iters", 1)
     B = tuple(world.batch_shape)
     T = check_targets(T_target)
     if tuple(T.shape[:len(B)]) != B or T.ndim < len(B) + 2:
