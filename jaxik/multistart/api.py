@@ -312,6 +312,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                   file=sys.stderr)
 
     def finished(r, a, b):
+        if not progress:    # the count reads the piece's success flags back to the host
+            return
         state["done"] += b - a
         state["solved"] += int(np.sum(r.success))
         report(force=True)
@@ -328,8 +330,9 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
         whole = len(bounds) == 1 and devices is None
 
         def piece(a, b):
+            # a whole batch comes back shaped to the targets' leading shape by its program
             r = pool_call(chain, cfg, T[a:b], None if q is None else q[a:b], seed, k,
-                          clean=c.raw)
+                          tuple(lead) if whole else None, clean=c.raw)
             return r if whole else jax.tree_util.tree_map(np.asarray, r)  # waits for it
 
         state["running"] = min(N, step * len(slots))
@@ -349,8 +352,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
     parts = run_pieces(bounds, piece, slots, finished)
     if progress is True:
         print(file=sys.stderr)
-    if whole:
-        return shape_result(parts[0], lead)
+    if whole:   # shaped to lead by its program
+        return parts[0]
     # device_put, not jnp.asarray: in this jax, jnp.asarray of a host array compiles a small
     # copy program per new shape and dtype (four for one result, ~60 ms on a first call); and
     # of the whole result at once (one call measured half the time of one per field)

@@ -24,7 +24,15 @@ __all__ = ["pool_call", "differentiable", "shape_result", "bucket_size", "on_dev
 
 
 def shape_result(res: IKResult, lead) -> IKResult:
-    return jax.tree_util.tree_map(lambda x: jnp.reshape(x, lead + x.shape[1:]), res)
+    """Every field of ``res`` (leading axis N) reshaped to ``lead + trailing axes``; fields
+    already of that shape are returned as they are (an eager reshape costs a dispatch each,
+    about 8 us per field of a single pose's result)."""
+    lead = tuple(lead)
+
+    def shaped(x):
+        shape = lead + tuple(x.shape[1:])
+        return x if tuple(x.shape) == shape else jnp.reshape(x, shape)
+    return jax.tree_util.tree_map(shaped, res)
 
 
 #: device copies of concrete chains, per chain object; and the copies made, by themselves
