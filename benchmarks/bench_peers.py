@@ -23,8 +23,9 @@ robot is built from jaxik's own chain data (per-joint fixed transforms ``chain.p
 jaxik row: ``jaxik.solve_batch(chain, T)``, no config and no seeds (the library's defaults);
 at each size first a cold call on a different target set of the same size (seed + 1), whose
 time, with compilation, is the 'cold 1st call s' column; then ``--repeat`` timed calls on the
-targets, the fastest of which gives 'solves/s warm'. ``--jaxik-config`` / ``--jaxik-seeds``
-add a row with those arguments.
+targets, and more until they add up to ``--min-seconds`` (at most 50), the fastest of which
+gives 'solves/s warm'; the peer's passes are counted the same way. ``--jaxik-config`` /
+``--jaxik-seeds`` add a row with those arguments.
 
 Peer rows: ``ETS.ik_LM`` (method "chan", random restarts up to ``--slimit`` searches, joint
 limits on, ``tol`` 5e-13 on 1/2 |e|^2, which passes the 1e-6 re-check) in a ``multiprocessing``
@@ -281,23 +282,41 @@ def _jaxik_call(chain, T, kwargs):
     return res, np.asarray(res.q), np.asarray(res.success)
 
 
-def run_jaxik(chain, T, T_warmup, kwargs=None, repeat: int = 1):
+def run_jaxik(chain, T, T_warmup, kwargs=None, repeat: int = 1, min_seconds: float = 0.0):
     """``(result, q, success, cold seconds, warm seconds)`` of ``jaxik.solve_batch(chain, T,
     **kwargs)`` (no kwargs: the library's defaults). The cold time is a first call on
     ``T_warmup`` (a different target set of the same size: compilation, and the seed bank when
-    the settings need one, included); then ``repeat`` timed calls on ``T``, the fastest of
-    which is reported (the answers are the same every call). Times include turning the
-    answers into numpy arrays."""
+    the settings need one, included); then ``repeat`` timed calls on ``T`` and more until they
+    add up to ``min_seconds`` (:func:`best_of_passes`), the fastest of which is reported (the
+    answers are the same every call). Times include turning the answers into numpy arrays."""
     kwargs = dict(kwargs or {})
     t0 = time.perf_counter()
     _jaxik_call(chain, T_warmup, kwargs)
     cold = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(max(int(repeat), 1)):
-        t0 = time.perf_counter()
-        res, q, ok = _jaxik_call(chain, T, kwargs)
-        best = min(best, time.perf_counter() - t0)
+    out, best = best_of_passes(lambda: _jaxik_call(chain, T, kwargs), repeat, min_seconds)
+    res, q, ok = out
     return res, q, ok, cold, best
+
+
+#: the most timed passes :func:`best_of_passes` makes to fill ``--min-seconds``
+MAX_PASSES = 50
+
+
+def best_of_passes(call, repeat: int = 1, min_seconds: float = 0.0):
+    """``(first pass's result, fastest pass's seconds)`` of ``call()`` run ``repeat`` times
+    (at least once), and then more (at most :data:`MAX_PASSES` in all) until the timed passes
+    add up to ``min_seconds``: a small batch's pass lasts milliseconds, and the fastest of two
+    such passes on a shared machine measures its noise more than the solver. Both sides of a
+    comparison are timed this way."""
+    best, first, spent, done = np.inf, None, 0.0, 0
+    while done < max(int(repeat), 1) or (spent < min_seconds and done < MAX_PASSES):
+        t0 = time.perf_counter()
+        out = call()
+        dt = time.perf_counter() - t0
+        best, spent, done = min(best, dt), spent + dt, done + 1
+        if done == 1:
+            first = out
+    return first, best
 
 
 def jaxik_kwargs(config: str | None = None, seeds: str | None = None) -> dict:
@@ -451,21 +470,17 @@ class PeerPool:
         self.pool.join()
         return False
 
-    def solve(self, T, repeat: int = 1) -> dict:
+    def solve(self, T, repeat: int = 1, min_seconds: float = 0.0) -> dict:
         """The targets ``T`` split into ``workers`` contiguous chunks (:func:`split_chunks`),
         one task each. ``seconds`` is the wall time of the whole parallel map (fastest of
-        ``repeat``; answers from the first pass). Returns a dict with ``q`` (N, n_path),
+        ``repeat`` passes and more to fill ``min_seconds``, :func:`best_of_passes`; answers from
+        the first pass). Returns a dict with ``q`` (N, n_path),
         ``success``, ``searches``, ``iterations``, ``seconds``, ``startup_s`` (the pool's),
         ``workers`` and ``pids``."""
         ranges = split_chunks(len(T), self.workers)
         chunks = [np.ascontiguousarray(T[a:b]) for a, b in ranges]
-        best = np.inf
-        for r in range(max(int(repeat), 1)):
-            t1 = time.perf_counter()
-            parts = self.pool.map(_peer_worker_solve, chunks, chunksize=1)
-            best = min(best, time.perf_counter() - t1)
-            if r == 0:
-                first = parts
+        first, best = best_of_passes(
+            lambda: self.pool.map(_peer_worker_solve, chunks, chunksize=1), repeat, min_seconds)
         q, ok, searches, iters = merge_chunks(first, ranges, len(T))
         return dict(q=q, success=ok, searches=searches, iterations=iters, seconds=best,
                     startup_s=self.startup_s, workers=self.workers, pids=list(self.pids))
@@ -718,6 +733,10 @@ def main(argv=None):
                          "which wraps each target in a spatialmath SE3 first)")
     ap.add_argument("--repeat", type=int, default=1,
                     help="timed passes per solver; the fastest is reported (shared machines)")
+    ap.add_argument("--min-seconds", type=float, default=1.0,
+                    help="after --repeat passes, more timed passes (at most "
+                         f"{MAX_PASSES} in all) until a side's passes add up to this many "
+                         "seconds (default 1: a 100-target pass lasts milliseconds)")
     ap.add_argument("--latency-calls", type=int, default=LATENCY_CALLS,
                     help=f"timed single-target calls per robot of the latency row (default "
                          f"{LATENCY_CALLS}; 0: no latency rows)")
@@ -809,7 +828,8 @@ def main(argv=None):
         for n in sizes:
             T_warm = random_targets(chain, n, warm_seed)
             for kw in jaxik_runs:
-                res, q, ok, cold, dt = run_jaxik(chain, targets[n], T_warm, kw, a.repeat)
+                res, q, ok, cold, dt = run_jaxik(chain, targets[n], T_warm, kw, a.repeat,
+                                                 a.min_seconds)
                 record(name, jaxik_label(kw), chain, targets[n], q, ok, dt, "jaxik",
                        first=cold,
                        notes=f"mean iterations {np.mean(np.asarray(res.iterations)):.1f}; "
@@ -824,7 +844,7 @@ def main(argv=None):
                 for w in worker_counts:
                     with PeerPool(items, w, pk, api, a.start_method) as pool:
                         for n in sizes:
-                            out = pool.solve(targets[n], a.repeat)
+                            out = pool.solve(targets[n], a.repeat, a.min_seconds)
                             q = np.zeros((n, chain.dof))
                             q[:, joints] = out["q"][:, :len(joints)]
                             record(name, label, chain, targets[n], q, out["success"],
@@ -894,7 +914,8 @@ def main(argv=None):
           f"rot <= {ROT_TOL:g} rad, limited joints in range); 'false ok': reported but not "
           "verified; 'verified/s' = verified solves per second",
           "- 'jaxik/ik_LM': jaxik's warm solves/s over ik_LM's on the same robot and the same n",
-          f"- wall-clock timings, fastest of {max(a.repeat, 1)} timed pass(es), on the "
+          f"- wall-clock timings, fastest of {max(a.repeat, 1)} timed pass(es) and more until "
+          f"a side's passes add up to {a.min_seconds:g} s (at most {MAX_PASSES}), on the "
           "machine above (it may have been shared with other work: see the load average)", "",
           benchkit.format_markdown(cols + [("notes", "")], rows), ""]
     if lat_rows:

@@ -6,6 +6,7 @@ The strict re-check is benchkit.recheck (test_benchkit.py)."""
 import importlib.metadata
 import importlib.util
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -497,8 +498,9 @@ def test_main_writes_sizes_and_latency_tables(bp, monkeypatch, tmp_path, capsys)
     class _Res:
         iterations = np.zeros(1)
 
-    def fake_run_jaxik(chain, T, T_warmup, kwargs=None, repeat=1):
+    def fake_run_jaxik(chain, T, T_warmup, kwargs=None, repeat=1, min_seconds=0.0):
         assert T.shape == T_warmup.shape and not np.allclose(T, T_warmup)
+        assert min_seconds == 1.0   # --min-seconds' default
         sizes_seen.append((len(T), repeat))
         return _Res(), np.zeros((len(T), chain.dof)), np.zeros(len(T), bool), 1.5, 0.01
 
@@ -544,3 +546,24 @@ def test_jaxik_latency_compiles_nothing_once_warm(bp):
     assert compiles == 0 and np.all(secs > 0)
     chk = bp.recheck(chain, q, T, ok, **bp.STRICT_CHECK)
     assert chk["false"] == 0
+
+
+def test_best_of_passes_fills_min_seconds(bp):
+    """``repeat`` passes, then more until they add up to ``min_seconds`` (at most
+    MAX_PASSES); the first pass's result and the fastest pass's time come back."""
+    calls = []
+
+    def call():
+        calls.append(len(calls))
+        if len(calls) == 2:
+            time.sleep(0.002)
+        return len(calls)
+
+    first, best = bp.best_of_passes(call, repeat=3, min_seconds=0.0)
+    assert first == 1 and len(calls) == 3 and best < 0.002
+    calls.clear()
+    first, best = bp.best_of_passes(call, repeat=1, min_seconds=0.01)
+    assert first == 1 and 5 <= len(calls) <= bp.MAX_PASSES
+    calls.clear()
+    bp.best_of_passes(call, repeat=2, min_seconds=1e9)
+    assert len(calls) == bp.MAX_PASSES
