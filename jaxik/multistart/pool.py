@@ -54,7 +54,7 @@ from ..solvers.driver import init_lane, lane_result, run_lane, start_point
 from ..solvers.result import IKResult, Status
 from .hash_rng import random_start, target_hash
 from .pool_bank import BANK_SIZE, bank_starts, collision_free_bank, make_bank, start_range
-from .pool_lanes import ROUND_ITERS, empty_lanes, judge_ends, run_round
+from .pool_lanes import ROUND_ITERS, empty_lanes, in_collision, judge_ends, run_round
 from .pool_screen import chunk_size, screened_pool, screens, sparse_clearance
 
 __all__ = ["pool_solve", "lanes_for", "MAX_LANES", "ROUND_ITERS", "TARGETS_PER_LANE"]
@@ -340,10 +340,7 @@ def _one_target(chain, cfg, Tt, T_out, valid, trial_starts, K, stats):
         q0 = trial_starts(jnp.zeros((1,), i32), t[None])[0]
         L = run_lane(chain, cfg, Tt, init_lane(chain, cfg, Tt, q0))
         if screens(cfg):   # a trial that reached the pose: judged on its clearance
-            hit = L.ok & (frames.clearance(chain, cfg, L.q) <
-                          jnp.asarray(cfg.collision.margin).astype(Tt.dtype))
-            L = L._replace(ok=L.ok & ~hit, status=jnp.where(hit, Status.IN_COLLISION,
-                                                            L.status))
+            L = in_collision(cfg, L, L.ok, frames.clearance(chain, cfg, L.q))
         ok = L.ok
         better = ~ok & (L.best_merit < c["best_m"])
         return dict(t=t + 1, done=ok | (t + 1 >= K),

@@ -18,7 +18,7 @@ from ..solvers import frames
 from ..solvers.driver import LaneState, init_lane, step_lane
 from ..solvers.result import Status
 
-__all__ = ["ROUND_ITERS", "empty_lanes", "run_round", "judge_ends"]
+__all__ = ["ROUND_ITERS", "empty_lanes", "run_round", "judge_ends", "in_collision"]
 
 #: iterations between two refills of the lanes
 ROUND_ITERS = 3
@@ -63,8 +63,13 @@ def judge_ends(chain, cfg, lanes: LaneState, want, capacity: int):
     slot = jnp.zeros((capacity,), i32).at[jnp.where(judged, rank, capacity)].set(
         jnp.arange(P, dtype=i32), mode="drop")
     d = jax.vmap(lambda q: frames.clearance(chain, cfg, q))(lanes.q[slot])
-    margin = jnp.asarray(cfg.collision.margin).astype(d.dtype)
     dist = jnp.where(judged, d[jnp.clip(rank, 0, capacity - 1)], jnp.inf)
-    hit = judged & (dist < margin)
+    return in_collision(cfg, lanes, judged, dist), judged, dist
+
+
+def in_collision(cfg, lanes: LaneState, judged, dist) -> LaneState:
+    """The lanes (or one lane) of ``judged`` whose clearance ``dist`` is below the collision
+    constraint's margin end failed, with ``Status.IN_COLLISION``."""
+    hit = judged & (dist < jnp.asarray(cfg.collision.margin).astype(dist.dtype))
     return lanes._replace(ok=lanes.ok & ~hit,
-                          status=jnp.where(hit, Status.IN_COLLISION, lanes.status)), judged, dist
+                          status=jnp.where(hit, Status.IN_COLLISION, lanes.status))
