@@ -75,7 +75,13 @@ def test_one_world_per_target_equals_each_world_alone(scene):
     T = np.asarray(jaxik.fk(puma, puma.random_q(6, seed=11)))
     W3 = col.World(planes=(np.tile([[0.0, 0.0, 1.0]], (3, 1, 1)), heights[:3, None]))
     first = jaxik.solve(puma, T[:3], collision=model, world=W3, margin=MARGIN)
-    batch = jaxik.solve_batch(puma, T, collision=model, world=W, margin=MARGIN, chunk_size=3)
+    told = []
+    batch = jaxik.solve_batch(puma, T, collision=model, world=W, margin=MARGIN, chunk_size=3,
+                              progress=told.append)
+    # one report per piece of worlds, the solved count running over the pieces
+    assert [(d["done"], d["total"]) for d in told] == [(3, 6), (6, 6)]
+    assert told[0]["solved"] == int(np.sum(np.asarray(batch.success)[:3]))
+    assert told[-1]["solved"] == int(np.sum(np.asarray(batch.success)))
     for i, h in enumerate(heights):
         own = col.World(planes=([[0.0, 0.0, 1.0]], [h]))
         alone = jaxik.solve(puma, T[i], collision=model, world=own, margin=MARGIN)

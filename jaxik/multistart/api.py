@@ -280,7 +280,8 @@ def solve_batch(chain: Chain, T_target, q0=None, config=None, *, seeds: str | No
                                round_iters=_scalar_arg(round_iters, "round_iters", 1),
                                iters_per_trial=iters_per_trial, com=com, collision=collision,
                                world=world, margin=margin, overrides=overrides,
-                               piece=int(chunk_size or WORLD_PIECE), progress=told)
+                               piece=int(chunk_size or WORLD_PIECE),
+                               progress=told if progress else None)
     c = _common(chain, T_target, q0, config, seeds, bank, seed, round_iters, iters_per_trial,
                 overrides, com, collision, world, margin)
     plan, T, q, cfg, lead, seed = c.plan, c.T, c.q, c.cfg, c.lead, c.seed

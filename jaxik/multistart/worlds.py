@@ -107,7 +107,7 @@ def solve_per_world(solve_fn, chain, T_target, q0, config, *, seeds, bank, seed,
     if not is_concrete(T) or piece is None or n <= piece:
         out = _core(chain, Tf, Wf, q, c, collision, arrays, solve_fn=solve_fn, static=static)
     else:
-        parts = []
+        parts, solved = [], 0
         for a in range(0, n, piece):
             b = min(a + piece, n)
             idx = np.r_[a:b, np.full(piece - (b - a), a)]      # the last piece padded
@@ -115,8 +115,8 @@ def solve_per_world(solve_fn, chain, T_target, q0, config, *, seeds, bank, seed,
             r = _core(chain, take(Tf), jax.tree_util.tree_map(take, Wf), take(q), take(c),
                       collision, arrays, solve_fn=solve_fn, static=static)
             parts.append(jax.tree_util.tree_map(lambda x: x[:b - a], r))
-            if progress is not None:
-                progress(dict(done=b, total=n,
-                              solved=sum(int(np.sum(np.asarray(p.success))) for p in parts)))
+            if progress is not None:    # this piece's count read back once
+                solved += int(np.sum(np.asarray(parts[-1].success)))
+                progress(dict(done=b, total=n, solved=solved))
         out = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
     return jax.tree_util.tree_map(lambda x: x.reshape(B + x.shape[1:]), out)
